@@ -1,0 +1,51 @@
+"""The ``ladjax`` command. Argument parsing and output only; the work lives in the library.
+
+Each subcommand is a click command in its own module under :mod:`ladjax.commands`, imported
+only when it runs (so ``ladjax --help`` is fast and a subcommand's optional dependencies —
+MuJoCo, python-can — are needed only by that subcommand). To add one, write
+``ladjax/commands/<name>.py`` defining ``command`` and add a line to ``SUBCOMMANDS``.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+import click
+
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    # name: (module defining `command`, one-line help)
+    "demo": ("ladjax.commands.demo", "Online learning on a synthetic stream (the first job)."),
+}
+
+
+class _LazyGroup(click.Group):
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(SUBCOMMANDS)
+
+    def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
+        if name not in SUBCOMMANDS:
+            return None
+        module, _ = SUBCOMMANDS[name]
+        try:
+            mod = importlib.import_module(module)
+        except ImportError as err:  # an optional extra is missing
+            raise click.ClickException(
+                f"`ladjax {name}` needs a dependency that is not installed ({err}). "
+                "Install the matching extra, e.g. `pip install 'ladjax[sim,plot]'`."
+            ) from err
+        return mod.command
+
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        rows = [(name, SUBCOMMANDS[name][1]) for name in self.list_commands(ctx)]
+        with formatter.section("Commands"):
+            formatter.write_dl(rows)
+
+
+@click.group(cls=_LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="ladjax")
+def main() -> None:
+    """ladjax: Learning Assistance by Demonstration in JAX."""
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,267 @@
+"""Demonstration arrays: time-major, padded, with a mask and metadata.
+
+A :class:`Demonstration` holds ``T`` steps of observations and labels at the learner's
+sample rate (10 Hz by default), optionally with a leading batch axis ``B`` (several
+demonstrations padded to a common length). ``mask[t]`` is true for real steps; padded steps
+repeat the last real step's values (so features stay finite and plausible) and must be
+ignored by consumers. Because every demonstration of a batch has the same shape, ``lax.scan``
+consumes any of them without recompiling.
+
+Files: :func:`save_demonstrations` writes a versioned ``.npz``; :func:`load_demonstrations`
+reads it back and fails with a clear error on a truncated or foreign file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import zipfile
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Bool, Float
+
+from ladjax.data.types import (
+    AssistantState,
+    EnvironmentState,
+    Label,
+    Observation,
+    UserState,
+    features,
+)
+from ladjax.data.validate import check_array, validate_label, validate_observation
+
+FORMAT = "ladjax.demonstration"
+FORMAT_VERSION = 1
+
+
+@dataclasses.dataclass(frozen=True)
+class Demonstration:
+    """Padded, time-major demonstration arrays (a pytree; ``metadata`` is static).
+
+    Attributes:
+        observation: :class:`Observation` with leaves ``(..., T, k)``.
+        label: :class:`Label` with ``h``: ``(..., T)`` and ``a``: ``(..., T, 2)``.
+        mask: ``(..., T)`` bool, true on real (not padded) steps.
+        time: ``(..., T)`` seconds since the start of the demonstration.
+        metadata: hashable tuple of ``(key, value)`` pairs (course, rate_hz, source, seed ...);
+            use :attr:`meta` for a dict view.
+    """
+
+    observation: Observation
+    label: Label
+    mask: Bool[Array, "... T"]
+    time: Float[Array, "... T"]
+    metadata: tuple[tuple[str, Any], ...] = ()
+
+    @property
+    def meta(self) -> dict[str, Any]:
+        return dict(self.metadata)
+
+    @property
+    def n_steps(self) -> int:
+        """Padded length ``T``."""
+        return int(self.mask.shape[-1])
+
+    @property
+    def batch_shape(self) -> tuple[int, ...]:
+        return tuple(self.mask.shape[:-1])
+
+    def inputs(self) -> Float[Array, "... T d"]:
+        """The learner's input vectors ``u_t`` (see :func:`ladjax.data.features`)."""
+        return features(self.observation)
+
+    def __getitem__(self, idx) -> Demonstration:
+        """Index the leading batch axis (``demo[i]`` is demonstration ``i``)."""
+        if not self.batch_shape:
+            raise IndexError("this Demonstration has no batch axis to index")
+        return jax.tree_util.tree_map(lambda x: x[idx], self)
+
+
+jax.tree_util.register_dataclass(
+    Demonstration,
+    data_fields=["observation", "label", "mask", "time"],
+    meta_fields=["metadata"],
+)
+
+
+def _freeze(metadata: Mapping[str, Any] | None) -> tuple[tuple[str, Any], ...]:
+    if metadata is None:
+        return ()
+    out = []
+    for k, v in sorted(metadata.items()):
+        if not isinstance(k, str):
+            raise TypeError(f"metadata: keys must be str, got {type(k).__name__}")
+        if isinstance(v, list):
+            v = tuple(v)
+        try:
+            hash(v)
+        except TypeError as err:
+            raise TypeError(f"metadata[{k!r}]: value must be hashable (str, number, tuple)") from err
+        out.append((k, v))
+    return tuple(out)
+
+
+def demonstration(
+    observation: Observation,
+    label: Label,
+    *,
+    time=None,
+    mask=None,
+    rate_hz: float = 10.0,
+    metadata: Mapping[str, Any] | None = None,
+) -> Demonstration:
+    """Build a validated :class:`Demonstration` of one or a batch of recordings.
+
+    Args:
+        observation: leaves ``(..., T, k)``.
+        label: ``h``: ``(..., T)``, ``a``: ``(..., T, 2)``.
+        time: ``(..., T)`` seconds; default ``t / rate_hz``.
+        mask: ``(..., T)`` bool; default all true.
+        rate_hz: sample rate used for the default time axis and stored in the metadata.
+        metadata: str-keyed hashable values (course name, seed, source file ...).
+    """
+    obs = validate_observation(observation)
+    lead = obs.user.velocity.shape[:-1]
+    if len(lead) < 1:
+        raise ValueError("observation: expected a time axis, leaves of shape (..., T, k)")
+    lab = validate_label(label, batch_shape=lead)
+    if time is None:
+        time = jnp.broadcast_to(jnp.arange(lead[-1]) / rate_hz, lead)
+    time = check_array("time", time, (), units="[s]")
+    if time.shape != lead:
+        raise ValueError(f"time: expected shape {lead} [s], got {time.shape}")
+    if mask is None:
+        mask = jnp.ones(lead, bool)
+    mask = check_array("mask", mask, (), kind="bool")
+    if mask.shape != lead:
+        raise ValueError(f"mask: expected shape {lead} (bool), got {mask.shape}")
+    meta = dict(metadata or {})
+    meta.setdefault("rate_hz", float(rate_hz))
+    return Demonstration(
+        observation=obs,
+        label=Label(h=lab.h.astype(bool), a=lab.a),
+        mask=mask.astype(bool),
+        time=time,
+        metadata=_freeze(meta),
+    )
+
+
+def pad_to(demo: Demonstration, length: int) -> Demonstration:
+    """Pad a single (unbatched) demonstration to ``length`` steps, repeating its last real step."""
+    if demo.batch_shape:
+        raise ValueError("pad_to: expected an unbatched Demonstration (mask of shape (T,))")
+    t = demo.n_steps
+    if length < t:
+        raise ValueError(f"length: must be >= the demonstration's {t} steps, got {length}")
+    n_real = int(np.asarray(demo.mask).sum())
+    last = max(n_real - 1, 0)
+    idx = np.concatenate([np.arange(n_real), np.full(length - n_real, last, dtype=int)])
+
+    def take(x):
+        return jnp.asarray(x)[idx]
+
+    padded = jax.tree_util.tree_map(take, demo)
+    mask = jnp.arange(length) < n_real
+    return dataclasses.replace(padded, mask=mask, label=padded.label._replace(h=padded.label.h & mask))
+
+
+def stack_demonstrations(
+    demos: Sequence[Demonstration], length: int | None = None
+) -> Demonstration:
+    """Pad unbatched demonstrations to a common length and stack them: leaves ``(B, T, ...)``.
+
+    Metadata of the result keeps the keys whose values agree, plus ``n_steps_each``.
+    """
+    if not demos:
+        raise ValueError("demos: expected at least one Demonstration")
+    if len({jax.tree_util.tree_structure(dataclasses.replace(d, metadata=())) for d in demos}) != 1:
+        raise ValueError(
+            "demos: all demonstrations must have the same fields (assistant state or not)"
+        )
+    n_real = [int(np.asarray(d.mask).sum()) for d in demos]
+    length = max(d.n_steps for d in demos) if length is None else length
+    padded = [pad_to(dataclasses.replace(d, metadata=()), length) for d in demos]
+    stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *padded)
+    common = dict(demos[0].metadata)
+    for d in demos[1:]:
+        m = d.meta
+        common = {k: v for k, v in common.items() if k in m and m[k] == v}
+    common["n_steps_each"] = tuple(n_real)
+    return dataclasses.replace(stacked, metadata=_freeze(common))
+
+
+def save_demonstrations(path: str | os.PathLike, demo: Demonstration) -> None:
+    """Write a demonstration (batched or not) to a versioned ``.npz`` file."""
+    arrays = {
+        "user.velocity": demo.observation.user.velocity,
+        "user.command": demo.observation.user.command,
+        "environment.laser": demo.observation.environment.laser,
+        "label.h": demo.label.h,
+        "label.a": demo.label.a,
+        "mask": demo.mask,
+        "time": demo.time,
+    }
+    if demo.observation.assistant is not None:
+        arrays["assistant.command"] = demo.observation.assistant.command
+    header = {"format": FORMAT, "version": FORMAT_VERSION, "metadata": demo.meta}
+    np_arrays = {k: np.asarray(v) for k, v in arrays.items()}
+    np_arrays["__header__"] = np.frombuffer(json.dumps(header, default=list).encode(), np.uint8)
+    with open(path, "wb") as f:
+        np.savez(f, **np_arrays)
+
+
+def load_demonstrations(path: str | os.PathLike) -> Demonstration:
+    """Read a file written by :func:`save_demonstrations`.
+
+    Raises:
+        FileNotFoundError: if the file does not exist.
+        ValueError: if the file is truncated, not a ladjax demonstration, or of a newer version.
+    """
+    path = os.fspath(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except FileNotFoundError:
+        raise
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as err:
+        raise ValueError(
+            f"{path}: not a readable ladjax demonstration file (truncated or foreign): {err}"
+        ) from err
+    if "__header__" not in data:
+        raise ValueError(f"{path}: not a ladjax demonstration file (no header)")
+    try:
+        header = json.loads(bytes(data.pop("__header__")).decode())
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise ValueError(f"{path}: corrupt header in demonstration file") from err
+    if header.get("format") != FORMAT:
+        raise ValueError(f"{path}: not a ladjax demonstration file (format {header.get('format')!r})")
+    if int(header.get("version", -1)) > FORMAT_VERSION:
+        raise ValueError(
+            f"{path}: demonstration format version {header['version']} is newer than this "
+            f"ladjax supports ({FORMAT_VERSION}); upgrade ladjax"
+        )
+    required = ["user.velocity", "user.command", "environment.laser", "label.h", "label.a", "mask", "time"]
+    missing = [k for k in required if k not in data]
+    if missing:
+        raise ValueError(f"{path}: demonstration file lacks arrays {missing}")
+    obs = Observation(
+        user=UserState(jnp.asarray(data["user.velocity"]), jnp.asarray(data["user.command"])),
+        environment=EnvironmentState(jnp.asarray(data["environment.laser"])),
+        assistant=AssistantState(jnp.asarray(data["assistant.command"]))
+        if "assistant.command" in data
+        else None,
+    )
+    meta = header.get("metadata", {})
+    return demonstration(
+        obs,
+        Label(h=jnp.asarray(data["label.h"]), a=jnp.asarray(data["label.a"])),
+        time=data["time"],
+        mask=data["mask"],
+        rate_hz=float(meta.get("rate_hz", 10.0)),
+        metadata=meta,
+    )

@@ -1,0 +1,166 @@
+"""Boundary validation: clear errors that name the field, the expected shape and the units.
+
+These checks look only at structure, shapes and dtypes, which are static under ``jax.jit``,
+so they are safe to call on tracers and cost nothing at run time. Finiteness is *not*
+checked here: inside jitted updates a non-finite sample is skipped and counted instead.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import jax.numpy as jnp
+import numpy as np
+
+from ladjax.data.types import (
+    N_LASER,
+    AssistantState,
+    EnvironmentState,
+    Label,
+    Observation,
+    UserState,
+)
+
+_OBS_FIELDS: dict[str, tuple[int, str]] = {
+    "user.velocity": (2, "(v_x [m/s], v_theta [rad/s])"),
+    "user.command": (2, "(u_x [m/s], u_theta [rad/s])"),
+    "environment.laser": (N_LASER, "laser ranges [m]"),
+    "assistant.command": (2, "(a_x [m/s], a_theta [rad/s])"),
+}
+
+
+def check_array(
+    name: str,
+    value,
+    trailing: Sequence[int | None],
+    *,
+    units: str = "",
+    kind: str = "float",
+    leading: tuple[int, ...] | None = None,
+):
+    """Check one array argument and return it as a JAX array.
+
+    Args:
+        name: the argument's name, used in the error message.
+        value: anything ``jnp.asarray`` accepts (or a tracer).
+        trailing: expected trailing shape; ``None`` entries match any size.
+        units: a short description of the units, for the message.
+        kind: ``"float"`` (real floating or integer, converted to float), ``"bool"`` or ``"int"``.
+        leading: if given, the exact leading (batch) shape required.
+
+    Raises:
+        TypeError: if the value is not numeric (or not of the right kind).
+        ValueError: if its shape does not match.
+    """
+    if value is None:
+        raise ValueError(f"{name}: missing (expected an array of shape {_fmt(trailing)} {units})")
+    try:
+        arr = jnp.asarray(value)
+    except TypeError as err:
+        raise TypeError(f"{name}: expected an array, got {type(value).__name__}") from err
+    dt = arr.dtype
+    if kind == "float":
+        if not (jnp.issubdtype(dt, jnp.floating) or jnp.issubdtype(dt, jnp.integer)):
+            raise TypeError(f"{name}: expected a real floating dtype, got {dt}")
+        if jnp.issubdtype(dt, jnp.integer):
+            arr = arr.astype(jnp.result_type(float))
+    elif kind == "bool":
+        if not (dt == jnp.bool_ or jnp.issubdtype(dt, jnp.integer) or jnp.issubdtype(dt, jnp.floating)):
+            raise TypeError(f"{name}: expected a boolean array, got {dt}")
+    elif kind == "int":
+        if not jnp.issubdtype(dt, jnp.integer):
+            raise TypeError(f"{name}: expected an integer array, got {dt}")
+    n = len(trailing)
+    shape = arr.shape
+    ok = arr.ndim >= n and all(
+        t is None or s == t for s, t in zip(shape[arr.ndim - n :], trailing, strict=True)
+    )
+    if ok and leading is not None:
+        ok = tuple(shape[: arr.ndim - n]) == tuple(leading)
+    if not ok:
+        want = _fmt(trailing) if leading is None else str(tuple(leading) + tuple(trailing))
+        raise ValueError(
+            f"{name}: expected shape {want}{' ' + units if units else ''}, got {tuple(shape)}"
+        )
+    return arr
+
+
+def _fmt(trailing: Sequence[int | None]) -> str:
+    inner = ", ".join("n" if t is None else str(t) for t in trailing)
+    return f"(..., {inner})" if trailing else "(...)"
+
+
+def validate_observation(obs, *, batch_shape: tuple[int, ...] | None = None) -> Observation:
+    """Validate an :class:`Observation` and return it with every leaf as a JAX array.
+
+    Args:
+        obs: the observation (any leading axes shared by all leaves).
+        batch_shape: if given, the exact leading shape every leaf must have (``()`` for a
+            single observation).
+
+    Raises:
+        TypeError: if ``obs`` is not an Observation or a leaf is not numeric.
+        ValueError: if a field is missing or mis-shaped; the message names the field
+            (``observation.user.velocity`` ...), its expected shape and its units.
+    """
+    if not isinstance(obs, Observation):
+        raise TypeError(
+            f"observation: expected ladjax.data.Observation, got {type(obs).__name__}"
+        )
+    if not isinstance(obs.user, UserState):
+        raise TypeError(f"observation.user: expected UserState, got {type(obs.user).__name__}")
+    if not isinstance(obs.environment, EnvironmentState):
+        raise TypeError(
+            "observation.environment: expected EnvironmentState, got "
+            f"{type(obs.environment).__name__}"
+        )
+    if obs.assistant is not None and not isinstance(obs.assistant, AssistantState):
+        raise TypeError(
+            f"observation.assistant: expected AssistantState or None, got "
+            f"{type(obs.assistant).__name__}"
+        )
+    leaves = {
+        "user.velocity": obs.user.velocity,
+        "user.command": obs.user.command,
+        "environment.laser": obs.environment.laser,
+    }
+    if obs.assistant is not None:
+        leaves["assistant.command"] = obs.assistant.command
+    checked = {}
+    lead = batch_shape
+    for key, value in leaves.items():
+        size, units = _OBS_FIELDS[key]
+        arr = check_array(f"observation.{key}", value, (size,), units=units, leading=lead)
+        if lead is None:
+            lead = arr.shape[:-1]
+        checked[key] = arr
+    return Observation(
+        user=UserState(velocity=checked["user.velocity"], command=checked["user.command"]),
+        environment=EnvironmentState(laser=checked["environment.laser"]),
+        assistant=None
+        if obs.assistant is None
+        else AssistantState(command=checked["assistant.command"]),
+    )
+
+
+def validate_label(label, *, batch_shape: tuple[int, ...] | None = None) -> Label:
+    """Validate a :class:`Label` (``h``: ``(...)`` bool/0-1, ``a``: ``(..., 2)`` m/s, rad/s)."""
+    if not isinstance(label, Label):
+        raise TypeError(f"label: expected ladjax.data.Label, got {type(label).__name__}")
+    a = check_array(
+        "label.a", label.a, (2,), units="(a_x [m/s], a_theta [rad/s])", leading=batch_shape
+    )
+    h = check_array("label.h", label.h, (), units="(assist flag, 0/1)", kind="bool")
+    if h.shape != a.shape[:-1]:
+        raise ValueError(f"label.h: expected shape {a.shape[:-1]} (that of label.a[..., 0]), got {h.shape}")
+    return Label(h=h, a=a)
+
+
+def require_positive(name: str, value, units: str = "") -> np.ndarray:
+    """Check that a concrete hyper-parameter is finite and > 0; return it as a numpy array."""
+    arr = np.asarray(value, dtype=float)
+    if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise ValueError(
+            f"{name}: must be finite and > 0{' (' + units + ')' if units else ''}, got {value!r}"
+        )
+    return arr

@@ -1,0 +1,18 @@
+"""Kernels over windows ``(tau, d)``: the recursive ARD kernel (paper eq. 2) and plain ARD."""
+
+from ladjax.kernels.matrices import KernelFn, cross, gram
+from ladjax.kernels.params import ARDParams, RecursiveARDParams, ard_params, recursive_ard_params
+from ladjax.kernels.recursive_ard import amplitude, ard, recursive_ard
+
+__all__ = [
+    "ARDParams",
+    "KernelFn",
+    "RecursiveARDParams",
+    "amplitude",
+    "ard",
+    "ard_params",
+    "cross",
+    "gram",
+    "recursive_ard",
+    "recursive_ard_params",
+]

@@ -1,0 +1,64 @@
+"""The recursive ARD kernel over windows (paper eq. 2) and the plain ARD kernel.
+
+A kernel here is a pure function ``k(params, s1, s2)`` over windows ``(..., tau, d)`` that
+broadcasts over leading axes, so one definition serves a single pair, a cross-covariance
+vector against the basis vectors and a full Gram matrix.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from ladjax.kernels.params import ARDParams, RecursiveARDParams
+
+
+def _scaled_sq_dist(log_lengthscale, s1, s2):
+    diff = (s1 - s2) * jnp.exp(-log_lengthscale)
+    return jnp.sum(diff * diff, axis=-1)
+
+
+def recursive_ard(
+    params: RecursiveARDParams,
+    s1: Float[Array, "... tau d"],
+    s2: Float[Array, "... tau d"],
+) -> Float[Array, "..."]:
+    """``k(s1, s2) = sigma_f^2 kappa_tau`` with the recursion run from oldest to newest lag.
+
+    ``kappa_0 = 1``; ``kappa_j = exp(-|(u_j - u'_j) / l|^2 / 2) exp((kappa_{j-1} - 1) / rho)``.
+    Row 0 of a window is its oldest input. ``k(s, s) = sigma_f^2`` exactly. ``tau`` is a
+    static shape, so the recursion unrolls into one fused elementwise loop.
+
+    Args:
+        params: log length-scales ``(d,)``, log ``sigma_f^2``, log ``sigma_rho^2``.
+        s1, s2: windows, broadcast against each other over leading axes.
+
+    Returns:
+        The covariance, of the broadcast leading shape.
+    """
+    sq = _scaled_sq_dist(params.log_lengthscale, s1, s2)  # (..., tau)
+    inv_rho = jnp.exp(-params.log_rho)
+    kappa = jnp.ones(sq.shape[:-1], sq.dtype)
+    for j in range(sq.shape[-1]):
+        kappa = jnp.exp(-0.5 * sq[..., j] + (kappa - 1.0) * inv_rho)
+    return jnp.exp(params.log_amplitude) * kappa
+
+
+def ard(
+    params: ARDParams,
+    s1: Float[Array, "... tau d"],
+    s2: Float[Array, "... tau d"],
+) -> Float[Array, "..."]:
+    """Plain ARD squared exponential over the flattened window.
+
+    ``k = sigma_f^2 exp(-sum_{j,k} ((u_jk - u'_jk) / l_jk)^2 / 2)`` with ``l`` of shape
+    ``(d,)`` (shared by all lags) or ``(tau, d)``.
+    """
+    diff = (s1 - s2) * jnp.exp(-params.log_lengthscale)
+    sq = jnp.sum(diff * diff, axis=(-2, -1))
+    return jnp.exp(params.log_amplitude) * jnp.exp(-0.5 * sq)
+
+
+def amplitude(params: RecursiveARDParams | ARDParams) -> Float[Array, ""]:
+    """``k(s, s) = sigma_f^2`` for both kernels (they are stationary with unit correlation)."""
+    return jnp.exp(params.log_amplitude)
