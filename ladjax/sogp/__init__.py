@@ -1,0 +1,58 @@
+"""Sparse online Gaussian processes over windows (Csato & Opper 2002), fixed-shape and jittable.
+
+Quick use::
+
+    gp = ladjax.sogp.regressor(capacity=50, tau=10, dim=19)
+    state = gp.init(gp.params(lengthscale=1.0, amplitude=0.05, noise=0.01))
+    state, info = jax.jit(gp.update)(state, window, y)
+    pred = gp.predict(state, window)        # Prediction(mean (p,), var, noise)
+"""
+
+from ladjax.sogp.config import SOGPConfig, SOGPParams, make_params
+from ladjax.sogp.learner import SparseOnlineGP, classifier, from_config, regressor
+from ladjax.sogp.likelihoods import (
+    gaussian_coefficients,
+    gaussian_log_density,
+    probit_coefficients,
+    probit_log_density,
+    probit_probability,
+)
+from ladjax.sogp.predict import predict, probability
+from ladjax.sogp.state import (
+    Prediction,
+    SOGPState,
+    UpdateInfo,
+    active_mask,
+    alpha,
+    covariance_correction,
+    init,
+    precision,
+)
+from ladjax.sogp.update import kernel_vector, update
+
+__all__ = [
+    "Prediction",
+    "SOGPConfig",
+    "SOGPParams",
+    "SOGPState",
+    "SparseOnlineGP",
+    "UpdateInfo",
+    "active_mask",
+    "alpha",
+    "covariance_correction",
+    "classifier",
+    "from_config",
+    "gaussian_coefficients",
+    "gaussian_log_density",
+    "init",
+    "kernel_vector",
+    "make_params",
+    "precision",
+    "predict",
+    "probability",
+    "probit_coefficients",
+    "probit_log_density",
+    "probit_probability",
+    "regressor",
+    "update",
+]

@@ -1,0 +1,72 @@
+"""Bundled learners in the optax style: ``gp = regressor(...)``, then ``gp.init/update/predict``.
+
+``SparseOnlineGP`` is a ``NamedTuple`` of pure functions closed over a static
+:class:`SOGPConfig`; jit them directly (``jax.jit(gp.update)``), ``vmap`` them over states,
+``lax.scan`` them over time.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from typing import NamedTuple
+
+from ladjax.sogp import predict as _predict
+from ladjax.sogp import state as _state
+from ladjax.sogp import update as _update
+from ladjax.sogp.config import DeletionScore, KernelName, SOGPConfig, SOGPParams, make_params
+
+
+class SparseOnlineGP(NamedTuple):
+    """A sparse online GP: a static config and pure ``init``, ``update``, ``predict``.
+
+    - ``init(params) -> SOGPState``
+    - ``update(state, x, y) -> (SOGPState, UpdateInfo)``
+    - ``predict(state, x) -> Prediction``
+    - ``params(**values) -> SOGPParams`` validated hyper-parameters (see ``make_params``).
+    """
+
+    config: SOGPConfig
+    init: Callable
+    update: Callable
+    predict: Callable
+    params: Callable
+
+
+def from_config(config: SOGPConfig) -> SparseOnlineGP:
+    """The learner for a given static configuration."""
+    return SparseOnlineGP(
+        config=config,
+        init=functools.partial(_state.init, config),
+        update=functools.partial(_update.update, config),
+        predict=functools.partial(_predict.predict, config),
+        params=functools.partial(make_params, config),
+    )
+
+
+def regressor(
+    capacity: int,
+    tau: int,
+    dim: int,
+    n_outputs: int = 1,
+    *,
+    kernel: KernelName = "recursive_ard",
+    deletion: DeletionScore = "kl",
+) -> SparseOnlineGP:
+    """A Gaussian-likelihood sparse online GP regressor with ``n_outputs`` outputs."""
+    return from_config(SOGPConfig(capacity, tau, dim, n_outputs, "gaussian", kernel, deletion))
+
+
+def classifier(
+    capacity: int,
+    tau: int,
+    dim: int,
+    *,
+    kernel: KernelName = "recursive_ard",
+    deletion: DeletionScore = "kl",
+) -> SparseOnlineGP:
+    """A probit sparse online GP classifier (labels ``y > 0`` positive)."""
+    return from_config(SOGPConfig(capacity, tau, dim, 1, "probit", kernel, deletion))
+
+
+__all__ = ["SOGPParams", "SparseOnlineGP", "classifier", "from_config", "regressor"]

@@ -1,0 +1,171 @@
+"""State, per-step info and prediction types of the sparse online GP, and ``init``.
+
+The BV set is stored as ``M = capacity + 1`` fixed slots; slots ``0..size-1`` are active.
+
+**Whitened parametrisation.** The textbook state ``(alpha, C, Q)`` is not propagated: ``Q``
+loses accuracy like ``cond(K_B)^2`` and the deletion's ``C`` update subtracts two terms of the
+size of ``Q`` (``~1/lambda_min(K_B)``), so in float32 on recursive-kernel streams it turns
+``C`` indefinite and variances negative within a few hundred steps. Instead the state keeps
+
+- ``K_B`` and its lower Cholesky factor ``L`` (``K_B = L L^T``),
+- the posterior of the *whitened* BV values ``v = L^{-1} f_B``: ``v ~ N(mean, cov)``, whose
+  covariance has eigenvalues in ``(0, 1]`` (prior ``N(0, I)``) whatever ``cond(K_B)``.
+
+Then ``alpha = L^{-T} mean``, ``C = L^{-T} (cov - I) L^{-1}`` and ``Q = L^{-T} L^{-1}``
+(available as :func:`alpha`, :func:`covariance_correction`, :func:`precision`), and the
+predictive variance is ``gamma(x) + w^T cov w`` with ``w = L^{-1} k_x``: a sum of two
+non-negative terms. Inactive slots hold the identity in ``K_B``, ``L`` and ``cov`` and zero
+in ``mean``, so every solve runs on the full fixed-shape matrix and leaves them untouched.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float, Int
+
+from ladjax.sogp.config import SOGPConfig, SOGPParams
+
+
+class SOGPState(NamedTuple):
+    """Fixed-shape state (``M = capacity + 1`` slots, ``p`` outputs).
+
+    Attributes:
+        params: traced hyper-parameters.
+        basis: ``(M, tau, d)`` BV windows (inactive slots zero).
+        targets: ``(M, p)`` the target each BV arrived with (for rebuilds).
+        mean: ``(M, p)`` posterior mean of the whitened BV values ``L^{-1} f_B``.
+        cov: ``(M, M)`` posterior covariance of the whitened BV values (PSD, <= I).
+        gram: ``(M, M)`` ``K_B`` on active slots, identity on inactive ones.
+        chol: ``(M, M)`` lower Cholesky factor of ``gram``.
+        size: ``()`` int32, number of active BVs ``m``.
+        n_seen: ``()`` int32, samples processed (including skipped ones).
+        n_skipped: ``()`` int32, non-finite samples skipped.
+    """
+
+    params: SOGPParams
+    basis: Float[Array, "M tau d"]
+    targets: Float[Array, "M p"]
+    mean: Float[Array, "M p"]
+    cov: Float[Array, "M M"]
+    gram: Float[Array, "M M"]
+    chol: Float[Array, "M M"]
+    size: Int[Array, ""]
+    n_seen: Int[Array, ""]
+    n_skipped: Int[Array, ""]
+
+
+class UpdateInfo(NamedTuple):
+    """Per-step diagnostics, returned beside (not inside) the state.
+
+    Attributes:
+        mean: ``(p,)`` predictive latent mean of the sample *before* the update.
+        var: ``()`` predictive latent variance before the update.
+        gamma: ``()`` novelty ``k* - k^T Q k`` (absolute).
+        novelty: ``()`` relative novelty ``gamma / k*``.
+        full: ``()`` bool, the sample became a BV.
+        deleted: ``()`` int32, slot of the deleted BV (before compaction), -1 if none.
+        skipped: ``()`` bool, the sample was non-finite and ignored.
+    """
+
+    mean: Float[Array, " p"]
+    var: Float[Array, ""]
+    gamma: Float[Array, ""]
+    novelty: Float[Array, ""]
+    full: Bool[Array, ""]
+    deleted: Int[Array, ""]
+    skipped: Bool[Array, ""]
+
+
+class Prediction(NamedTuple):
+    """Posterior predictive at one window.
+
+    Attributes:
+        mean: ``(p,)`` latent mean ``k_x^T alpha``.
+        var: ``()`` latent variance ``k(x, x) + k_x^T C k_x`` (> 0).
+        noise: ``()`` ``sigma_n^2``; a regressor's target variance is ``var + noise``.
+    """
+
+    mean: Float[Array, " p"]
+    var: Float[Array, ""]
+    noise: Float[Array, ""]
+
+
+def _check_params(config: SOGPConfig, params: SOGPParams) -> None:
+    if not isinstance(params, SOGPParams):
+        raise TypeError(f"params: expected SOGPParams, got {type(params).__name__}")
+    ls = params.kernel.log_lengthscale
+    want = {(config.dim,)} | ({(config.tau, config.dim)} if config.kernel == "ard" else set())
+    if tuple(jnp.shape(ls)) not in want:
+        raise ValueError(
+            f"params.kernel.log_lengthscale: expected shape ({config.dim},) "
+            f"(one per input dimension), got {tuple(jnp.shape(ls))}"
+        )
+    for name, leaf in (("log_noise", params.log_noise), ("eps", params.eps)):
+        if jnp.shape(leaf) != ():
+            raise ValueError(f"params.{name}: expected a scalar, got shape {jnp.shape(leaf)}")
+    leaves = jax.tree_util.tree_leaves(params)
+    if not all(isinstance(x, jax.core.Tracer) for x in leaves):
+        concrete = [x for x in leaves if not isinstance(x, jax.core.Tracer)]
+        if not all(bool(jnp.all(jnp.isfinite(x))) for x in concrete):
+            raise ValueError("params: every log hyper-parameter and eps must be finite")
+        if float(params.eps) < 0:
+            raise ValueError(f"params.eps: must be >= 0, got {float(params.eps)}")
+
+
+def init(config: SOGPConfig, params: SOGPParams) -> SOGPState:
+    """An empty model (no BVs) with hyper-parameters ``params``.
+
+    The dtype of the state is that of ``params.log_noise``.
+    """
+    _check_params(config, params)
+    dtype = jnp.asarray(params.log_noise).dtype
+    m, p = config.slots, config.n_outputs
+    eye = jnp.eye(m, dtype=dtype)
+    return SOGPState(
+        params=params,
+        basis=jnp.zeros((m, config.tau, config.dim), dtype),
+        targets=jnp.zeros((m, p), dtype),
+        mean=jnp.zeros((m, p), dtype),
+        cov=eye,
+        gram=eye,
+        chol=eye,
+        size=jnp.zeros((), jnp.int32),
+        n_seen=jnp.zeros((), jnp.int32),
+        n_skipped=jnp.zeros((), jnp.int32),
+    )
+
+
+def active_mask(state: SOGPState) -> Bool[Array, " M"]:
+    """``(M,)`` true on active BV slots."""
+    return jnp.arange(state.mean.shape[0]) < state.size
+
+
+def _chol_inverse(state: SOGPState) -> Float[Array, "M M"]:
+    eye = jnp.eye(state.chol.shape[0], dtype=state.chol.dtype)
+    return jax.scipy.linalg.solve_triangular(state.chol, eye, lower=True)
+
+
+def _active_block(state: SOGPState, a):
+    mask = active_mask(state)
+    return jnp.where(mask[:, None] & mask[None, :], a, 0.0)
+
+
+def precision(state: SOGPState) -> Float[Array, "M M"]:
+    """``Q = K_B^{-1}`` on the active block (zero elsewhere). O(M^3); for inspection."""
+    linv = _chol_inverse(state)
+    return _active_block(state, linv.T @ linv)
+
+
+def alpha(state: SOGPState) -> Float[Array, "M p"]:
+    """Csato–Opper ``alpha = L^{-T} mean`` (``(M, p)``, zero on inactive slots)."""
+    return jax.scipy.linalg.solve_triangular(state.chol, state.mean, lower=True, trans="T")
+
+
+def covariance_correction(state: SOGPState) -> Float[Array, "M M"]:
+    """Csato–Opper ``C = L^{-T} (cov - I) L^{-1}`` (NSD; zero off the active block)."""
+    linv = _chol_inverse(state)
+    eye = jnp.eye(linv.shape[0], dtype=linv.dtype)
+    return _active_block(state, linv.T @ (state.cov - eye) @ linv)

@@ -1,0 +1,204 @@
+"""The sparse online GP update (Csato & Opper 2002; DESIGN §3.2) on fixed-shape state.
+
+Numerics (float32 is the default for speed):
+
+- ``Q = K_B^{-1}`` is never propagated by its rank-one recursion. The state keeps ``K_B`` and
+  its Cholesky factor ``L``; novelty is ``gamma = k* - |L^{-1} k|^2`` (a backward-stable
+  triangular solve), a full update appends the row ``[L^{-1} k, sqrt(gamma)]`` to ``L`` in
+  O(m^2), and a deletion re-factors the compacted ``K_B`` from its exact entries in O(m^3)
+  (51 x 51 at the paper's capacity), which also clears any drift accumulated since.
+- ``gamma`` is clamped at zero and a sample is added only if ``gamma > max(eps, 100 u) k*``
+  (``u`` the dtype's unit round-off), so a round-off-sized pivot never enters ``L``.
+- Variances are ``gamma + w^T cov w`` (both terms >= 0), floored at ``u k*``.
+- Inside jit a non-finite sample leaves the state untouched except ``n_seen`` and
+  ``n_skipped`` (no ``NaN`` ever reaches the state).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from jax.scipy.linalg import solve_triangular
+from jaxtyping import Array, Float
+
+from ladjax.data.validate import check_array
+from ladjax.kernels import amplitude
+from ladjax.sogp.config import SOGPConfig
+from ladjax.sogp.likelihoods import gaussian_coefficients, probit_coefficients
+from ladjax.sogp.state import SOGPState, UpdateInfo, active_mask
+
+
+def check_window(config: SOGPConfig, x, dtype, name: str = "x") -> Float[Array, "tau d"]:
+    """Static check of one input window ``(tau, dim)``; cast to the state's dtype."""
+    x = check_array(
+        name,
+        x,
+        (config.tau, config.dim),
+        units=f"(one window: tau={config.tau} samples x dim={config.dim} features)",
+        leading=(),
+    )
+    return x.astype(dtype)
+
+
+def check_target(config: SOGPConfig, y, dtype) -> Float[Array, " p"]:
+    """Static check of one target: ``(p,)`` or scalar for a regressor, scalar/(1,) label."""
+    p = config.n_outputs
+    what = "(regression target)" if config.likelihood == "gaussian" else "(class label, > 0 positive)"
+    kind = "float" if config.likelihood == "gaussian" else "bool"
+    arr = check_array("y", y, (), units=what, kind=kind)
+    if arr.shape not in ((p,),) + (((),) if p == 1 else ()):
+        shape = f"({p},)" + (" or ()" if p == 1 else "")
+        raise ValueError(f"y: expected shape {shape} {what}, got {arr.shape}")
+    arr = jnp.reshape(arr, (p,)).astype(dtype)
+    if config.likelihood == "probit":
+        arr = jnp.where(arr > 0, 1.0, -1.0).astype(dtype)
+    return arr
+
+
+def kernel_vector(config: SOGPConfig, state: SOGPState, x) -> Float[Array, " M"]:
+    """``k(B, x)`` masked to the active slots."""
+    k = config.kernel_fn(state.params.kernel, state.basis, x[None])
+    return jnp.where(active_mask(state), k, 0.0)
+
+
+def _coefficients(config: SOGPConfig, y, mu, s2, noise):
+    if config.likelihood == "gaussian":
+        return gaussian_coefficients(y, mu, s2, noise)
+    return probit_coefficients(y, mu, s2, noise)
+
+
+def _delete(config: SOGPConfig, state: SOGPState) -> tuple[SOGPState, Array]:
+    """Remove the lowest-scoring BV from a state holding ``capacity + 1`` of them.
+
+    In whitened coordinates, Csato & Opper's deletion of BV ``i`` is: rotate the whitened
+    basis so that ``i`` comes last in the Cholesky order (a QR factorisation of the
+    row-permuted ``L``, which is orthogonal and therefore exact to round-off), then condition
+    the whitened posterior on the last coordinate being at its prior value 0, and drop it.
+    (Expanding ``L^{-T} (.) L^{-1}`` recovers the textbook ``alpha``/``C`` formulas.)
+    """
+    n = state.mean.shape[0]
+    dtype = state.mean.dtype
+    eye = jnp.eye(n, dtype=dtype)
+    tiny = jnp.finfo(dtype).tiny
+
+    # Scores |alpha_i|^2 / (Q_ii + C_ii) (or / Q_ii), with Q + C = L^{-T} cov L^{-1}.
+    linv = solve_triangular(state.chol, eye, lower=True)
+    alpha = linv.T @ state.mean
+    q_diag = jnp.sum(linv * linv, axis=0)
+    if config.deletion == "kl":
+        denom = jnp.sum(linv * (state.cov @ linv), axis=0)
+    else:
+        denom = q_diag
+    score = jnp.sum(alpha * alpha, axis=1) / jnp.maximum(denom, tiny)
+    score = jnp.where(active_mask(state), score, jnp.inf)
+    i = jnp.argmin(score)
+
+    # Move slot i to the end, shift the later slots up by one.
+    idx = jnp.arange(n)
+    perm = jnp.where(idx < i, idx, idx + 1).at[-1].set(i)
+    # Re-triangularise: (P L)^T = R_q R_r  =>  P K P^T = R_r^T R_r, v_new = R_q^T v_old.
+    rot, upper = jnp.linalg.qr(state.chol[perm].T)
+    sign = jnp.where(jnp.diagonal(upper) < 0, -1.0, 1.0).astype(dtype)
+    chol = upper.T * sign[None, :]
+    rot = rot * sign[None, :]
+    mean = rot.T @ state.mean
+    cov = rot.T @ state.cov @ rot
+    # Condition on the last whitened coordinate (BV i's innovation) being 0.
+    c_last = cov[:, -1]
+    c_ll = jnp.maximum(c_last[-1], tiny)
+    mean = mean - jnp.outer(c_last, mean[-1]) / c_ll
+    cov = cov - jnp.outer(c_last, c_last) / c_ll
+    cov = 0.5 * (cov + cov.T)
+
+    keep = idx < n - 1
+    keep2 = keep[:, None] & keep[None, :]
+    new = state._replace(
+        basis=jnp.where(keep[:, None, None], state.basis[perm], 0.0),
+        targets=jnp.where(keep[:, None], state.targets[perm], 0.0),
+        mean=jnp.where(keep[:, None], mean, 0.0),
+        cov=jnp.where(keep2, cov, eye),
+        gram=jnp.where(keep2, state.gram[perm][:, perm], eye),
+        chol=jnp.where(keep2, chol, eye),
+        size=state.size - 1,
+    )
+    return new, i.astype(jnp.int32)
+
+
+def update(config: SOGPConfig, state: SOGPState, x, y) -> tuple[SOGPState, UpdateInfo]:
+    """Assimilate one sample ``(x, y)``; returns ``(new_state, info)``.
+
+    Args:
+        config: static configuration.
+        state: current state.
+        x: ``(tau, dim)`` input window.
+        y: regression: ``(p,)`` (or ``()`` when ``p == 1``) target; classification: a label,
+            ``y > 0`` the positive class (``+1``/``True``), else negative (``-1``/``0``).
+    """
+    dtype = state.mean.dtype
+    x = check_window(config, x, dtype)
+    y = check_target(config, y, dtype)
+    ok = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(y))
+    x = jnp.where(ok, x, 0.0)
+    y = jnp.where(ok, y, 0.0)
+
+    u = jnp.finfo(dtype).eps
+    params = state.params
+    noise = jnp.exp(params.log_noise)
+    kss = amplitude(params.kernel)
+    k = kernel_vector(config, state, x)
+    w = solve_triangular(state.chol, k, lower=True)
+    gamma = jnp.maximum(kss - w @ w, 0.0)
+    sw = state.cov @ w
+    mu = w @ state.mean
+    s2 = jnp.maximum(gamma + w @ sw, u * kss)
+    q, r = _coefficients(config, y, mu, s2, noise)
+
+    m = state.size
+    full = (gamma > jnp.maximum(params.eps, 100.0 * u) * kss) | (m == 0)
+    slot = jnp.arange(state.mean.shape[0]) == m
+    g = jnp.sqrt(jnp.maximum(gamma, u * kss))
+    # Full: the new whitened coordinate (prior N(0, 1)) enters through L's new row [w, g].
+    # Projected: the sample acts through its projection w on the current basis, scaled by
+    # eta = 1 / (1 + gamma r) (Csato & Opper).
+    t = jnp.where(full & slot, g, sw)
+    scale = jnp.where(full, 1.0, 1.0 / (1.0 + gamma * r))
+    mean = state.mean + scale * jnp.outer(t, q)
+    cov = state.cov + (scale * r) * jnp.outer(t, t)
+
+    sel = full & slot
+    k_row = jnp.where(slot, kss, k)
+    gram = jnp.where(sel[:, None], k_row[None, :], state.gram)
+    gram = jnp.where(sel[None, :], k_row[:, None], gram)
+    chol = jnp.where(sel[:, None], jnp.where(slot, g, w)[None, :], state.chol)
+    grown = state._replace(
+        basis=jnp.where(sel[:, None, None], x[None], state.basis),
+        targets=jnp.where(sel[:, None], y[None], state.targets),
+        mean=mean,
+        cov=cov,
+        gram=gram,
+        chol=chol,
+        size=m + full.astype(jnp.int32),
+    )
+
+    new, deleted = jax.lax.cond(
+        grown.size > config.capacity,
+        lambda s: _delete(config, s),
+        lambda s: (s, jnp.asarray(-1, jnp.int32)),
+        grown,
+    )
+
+    new = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), new, state)
+    new = new._replace(
+        n_seen=state.n_seen + 1,
+        n_skipped=state.n_skipped + (~ok).astype(jnp.int32),
+    )
+    info = UpdateInfo(
+        mean=mu,
+        var=s2,
+        gamma=gamma,
+        novelty=gamma / kss,
+        full=full & ok,
+        deleted=jnp.where(ok, deleted, -1),
+        skipped=~ok,
+    )
+    return new, info
