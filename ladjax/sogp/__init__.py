@@ -28,7 +28,7 @@ from ladjax.sogp.state import (
     init,
     precision,
 )
-from ladjax.sogp.update import kernel_vector, update
+from ladjax.sogp.update import kernel_vector, refactor, update
 
 __all__ = [
     "Prediction",
@@ -53,6 +53,7 @@ __all__ = [
     "probit_coefficients",
     "probit_log_density",
     "probit_probability",
+    "refactor",
     "regressor",
     "update",
 ]

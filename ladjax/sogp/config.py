@@ -47,6 +47,10 @@ class SOGPConfig:
         kernel: ``"recursive_ard"`` (paper eq. 2) or ``"ard"`` (plain, flattened window).
         deletion: ``"kl"`` scores ``|alpha_i|^2 / (Q_ii + C_ii)`` (Csato & Opper's KL
             criterion), ``"alpha"`` scores ``|alpha_i|^2 / Q_ii``.
+        refactor_every: re-derive the inverse square root ``W`` from a fresh Cholesky
+            factorisation of ``K_B`` every this many samples (0: never). This bounds the
+            round-off that the O(m^2) rank-one and Householder updates of ``W`` accumulate;
+            it costs O(m^3) once per period and leaves predictions unchanged up to round-off.
     """
 
     capacity: int
@@ -56,6 +60,7 @@ class SOGPConfig:
     likelihood: Likelihood = "gaussian"
     kernel: KernelName = "recursive_ard"
     deletion: DeletionScore = "kl"
+    refactor_every: int = 64
 
     def __post_init__(self):
         for name in ("capacity", "tau", "dim", "n_outputs"):
@@ -70,6 +75,9 @@ class SOGPConfig:
             raise ValueError(f"kernel: expected one of {sorted(KERNELS)}, got {self.kernel!r}")
         if self.deletion not in ("kl", "alpha"):
             raise ValueError(f"deletion: expected 'kl' or 'alpha', got {self.deletion!r}")
+        r = self.refactor_every
+        if not isinstance(r, int | np.integer) or isinstance(r, bool) or r < 0:
+            raise ValueError(f"refactor_every: expected an int >= 0 (samples), got {r!r}")
 
     @property
     def slots(self) -> int:

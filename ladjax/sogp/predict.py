@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from jax.scipy.linalg import solve_triangular
-
 from ladjax.kernels import amplitude
 from ladjax.sogp.config import SOGPConfig
 from ladjax.sogp.likelihoods import probit_probability
@@ -17,13 +15,13 @@ def predict(config: SOGPConfig, state: SOGPState, x) -> Prediction:
     """Latent posterior at one window ``x`` (``(tau, dim)``).
 
     ``mean = k_x^T alpha`` (``(p,)``), ``var = k(x, x) + k_x^T C k_x``, computed in whitened
-    form as ``gamma(x) + w^T cov w`` with ``w = L^{-1} k_x`` (> 0; floored at ``u k*``), ``noise = sigma_n^2``. With no BVs this is the prior
+    form as ``gamma(x) + w^T cov w`` with ``w = W k_x`` (> 0; floored at ``u k*``), ``noise = sigma_n^2``. With no BVs this is the prior
     ``(0, sigma_f^2)``. ``vmap`` it for many windows.
     """
     x = check_window(config, x, state.mean.dtype)
     kss = amplitude(state.params.kernel)
     k = kernel_vector(config, state, x)
-    w = solve_triangular(state.chol, k, lower=True)
+    w = state.inv_sqrt @ k
     gamma = jnp.maximum(kss - w @ w, 0.0)
     var = jnp.maximum(gamma + w @ (state.cov @ w), jnp.finfo(kss.dtype).eps * kss)
     return Prediction(mean=w @ state.mean, var=var, noise=jnp.exp(state.params.log_noise))

@@ -7,15 +7,16 @@ loses accuracy like ``cond(K_B)^2`` and the deletion's ``C`` update subtracts tw
 size of ``Q`` (``~1/lambda_min(K_B)``), so in float32 on recursive-kernel streams it turns
 ``C`` indefinite and variances negative within a few hundred steps. Instead the state keeps
 
-- ``K_B`` and its lower Cholesky factor ``L`` (``K_B = L L^T``),
-- the posterior of the *whitened* BV values ``v = L^{-1} f_B``: ``v ~ N(mean, cov)``, whose
+- ``K_B`` and an inverse square root ``W`` of it (``W K_B W^T = I``; after a re-factorisation
+  ``W = L^{-1}`` for the Cholesky factor ``L``, in between it need not be triangular),
+- the posterior of the *whitened* BV values ``v = W f_B``: ``v ~ N(mean, cov)``, whose
   covariance has eigenvalues in ``(0, 1]`` (prior ``N(0, I)``) whatever ``cond(K_B)``.
 
-Then ``alpha = L^{-T} mean``, ``C = L^{-T} (cov - I) L^{-1}`` and ``Q = L^{-T} L^{-1}``
-(available as :func:`alpha`, :func:`covariance_correction`, :func:`precision`), and the
-predictive variance is ``gamma(x) + w^T cov w`` with ``w = L^{-1} k_x``: a sum of two
-non-negative terms. Inactive slots hold the identity in ``K_B``, ``L`` and ``cov`` and zero
-in ``mean``, so every solve runs on the full fixed-shape matrix and leaves them untouched.
+Then ``alpha = W^T mean``, ``C = W^T (cov - I) W`` and ``Q = W^T W`` (available as
+:func:`alpha`, :func:`covariance_correction`, :func:`precision`), and the predictive variance
+is ``gamma(x) + w^T cov w`` with ``w = W k_x``: a sum of two non-negative terms. Inactive
+slots hold the identity in ``K_B``, ``W`` and ``cov`` and zero in ``mean``, so every product
+runs on the full fixed-shape matrix and leaves them untouched.
 """
 
 from __future__ import annotations
@@ -39,7 +40,8 @@ class SOGPState(NamedTuple):
         mean: ``(M, p)`` posterior mean of the whitened BV values ``L^{-1} f_B``.
         cov: ``(M, M)`` posterior covariance of the whitened BV values (PSD, <= I).
         gram: ``(M, M)`` ``K_B`` on active slots, identity on inactive ones.
-        chol: ``(M, M)`` lower Cholesky factor of ``gram``.
+        inv_sqrt: ``(M, M)`` ``W`` with ``W gram W^T = I`` (rows: whitened coordinates,
+            columns: BV slots).
         size: ``()`` int32, number of active BVs ``m``.
         n_seen: ``()`` int32, samples processed (including skipped ones).
         n_skipped: ``()`` int32, non-finite samples skipped.
@@ -51,7 +53,7 @@ class SOGPState(NamedTuple):
     mean: Float[Array, "M p"]
     cov: Float[Array, "M M"]
     gram: Float[Array, "M M"]
-    chol: Float[Array, "M M"]
+    inv_sqrt: Float[Array, "M M"]
     size: Int[Array, ""]
     n_seen: Int[Array, ""]
     n_skipped: Int[Array, ""]
@@ -131,7 +133,7 @@ def init(config: SOGPConfig, params: SOGPParams) -> SOGPState:
         mean=jnp.zeros((m, p), dtype),
         cov=eye,
         gram=eye,
-        chol=eye,
+        inv_sqrt=eye,
         size=jnp.zeros((), jnp.int32),
         n_seen=jnp.zeros((), jnp.int32),
         n_skipped=jnp.zeros((), jnp.int32),
@@ -143,29 +145,24 @@ def active_mask(state: SOGPState) -> Bool[Array, " M"]:
     return jnp.arange(state.mean.shape[0]) < state.size
 
 
-def _chol_inverse(state: SOGPState) -> Float[Array, "M M"]:
-    eye = jnp.eye(state.chol.shape[0], dtype=state.chol.dtype)
-    return jax.scipy.linalg.solve_triangular(state.chol, eye, lower=True)
-
-
 def _active_block(state: SOGPState, a):
     mask = active_mask(state)
     return jnp.where(mask[:, None] & mask[None, :], a, 0.0)
 
 
 def precision(state: SOGPState) -> Float[Array, "M M"]:
-    """``Q = K_B^{-1}`` on the active block (zero elsewhere). O(M^3); for inspection."""
-    linv = _chol_inverse(state)
-    return _active_block(state, linv.T @ linv)
+    """``Q = K_B^{-1} = W^T W`` on the active block (zero elsewhere). For inspection."""
+    w = state.inv_sqrt
+    return _active_block(state, w.T @ w)
 
 
 def alpha(state: SOGPState) -> Float[Array, "M p"]:
-    """Csato–Opper ``alpha = L^{-T} mean`` (``(M, p)``, zero on inactive slots)."""
-    return jax.scipy.linalg.solve_triangular(state.chol, state.mean, lower=True, trans="T")
+    """Csato–Opper ``alpha = W^T mean`` (``(M, p)``, zero on inactive slots)."""
+    return jnp.where(active_mask(state)[:, None], state.inv_sqrt.T @ state.mean, 0.0)
 
 
 def covariance_correction(state: SOGPState) -> Float[Array, "M M"]:
-    """Csato–Opper ``C = L^{-T} (cov - I) L^{-1}`` (NSD; zero off the active block)."""
-    linv = _chol_inverse(state)
-    eye = jnp.eye(linv.shape[0], dtype=linv.dtype)
-    return _active_block(state, linv.T @ (state.cov - eye) @ linv)
+    """Csato–Opper ``C = W^T (cov - I) W`` (NSD; zero off the active block)."""
+    w = state.inv_sqrt
+    eye = jnp.eye(w.shape[0], dtype=w.dtype)
+    return _active_block(state, w.T @ (state.cov - eye) @ w)

@@ -67,49 +67,59 @@ def _coefficients(config: SOGPConfig, y, mu, s2, noise):
     return probit_coefficients(y, mu, s2, noise)
 
 
+def _householder(h, hh, a, axis: int = 0):
+    """Apply ``H = I - 2 h h^T / hh`` to ``a`` along ``axis`` (0: rows, 1: columns)."""
+    if axis == 0:
+        return a - (2.0 / hh) * jnp.outer(h, h @ a)
+    return a - (2.0 / hh) * jnp.outer(a @ h, h)
+
+
 def _delete(config: SOGPConfig, state: SOGPState) -> tuple[SOGPState, Array]:
     """Remove the lowest-scoring BV from a state holding ``capacity + 1`` of them.
 
     In whitened coordinates, Csato & Opper's deletion of BV ``i`` is: rotate the whitened
-    basis so that ``i`` comes last in the Cholesky order (a QR factorisation of the
-    row-permuted ``L``, which is orthogonal and therefore exact to round-off), then condition
-    the whitened posterior on the last coordinate being at its prior value 0, and drop it.
-    (Expanding ``L^{-T} (.) L^{-1}`` recovers the textbook ``alpha``/``C`` formulas.)
+    basis so that one coordinate is BV ``i``'s innovation (its value given all other BVs,
+    ``c^T v`` with ``c`` the normalised column ``i`` of ``W``), condition the whitened
+    posterior on that coordinate being at its prior value 0, and drop it. The rotation is a
+    Householder reflection, so the whole deletion is O(m^2) and orthogonal (exact to
+    round-off). Expanding ``W^T (.) W`` recovers the textbook ``alpha``/``C``/``Q`` formulas.
     """
     n = state.mean.shape[0]
     dtype = state.mean.dtype
     eye = jnp.eye(n, dtype=dtype)
     tiny = jnp.finfo(dtype).tiny
+    w = state.inv_sqrt
 
-    # Scores |alpha_i|^2 / (Q_ii + C_ii) (or / Q_ii), with Q + C = L^{-T} cov L^{-1}.
-    linv = solve_triangular(state.chol, eye, lower=True)
-    alpha = linv.T @ state.mean
-    q_diag = jnp.sum(linv * linv, axis=0)
+    # Scores |alpha_i|^2 / (Q_ii + C_ii) (or / Q_ii), with Q + C = W^T cov W.
+    alpha = w.T @ state.mean
     if config.deletion == "kl":
-        denom = jnp.sum(linv * (state.cov @ linv), axis=0)
+        denom = jnp.sum(w * (state.cov @ w), axis=0)
     else:
-        denom = q_diag
+        denom = jnp.sum(w * w, axis=0)
     score = jnp.sum(alpha * alpha, axis=1) / jnp.maximum(denom, tiny)
     score = jnp.where(active_mask(state), score, jnp.inf)
     i = jnp.argmin(score)
 
-    # Move slot i to the end, shift the later slots up by one.
-    idx = jnp.arange(n)
-    perm = jnp.where(idx < i, idx, idx + 1).at[-1].set(i)
-    # Re-triangularise: (P L)^T = R_q R_r  =>  P K P^T = R_r^T R_r, v_new = R_q^T v_old.
-    rot, upper = jnp.linalg.qr(state.chol[perm].T)
-    sign = jnp.where(jnp.diagonal(upper) < 0, -1.0, 1.0).astype(dtype)
-    chol = upper.T * sign[None, :]
-    rot = rot * sign[None, :]
-    mean = rot.T @ state.mean
-    cov = rot.T @ state.cov @ rot
-    # Condition on the last whitened coordinate (BV i's innovation) being 0.
+    # Reflect c = W[:, i] / |W[:, i]| onto -+e_last (h = c + sign(c_last) e_last, |h|^2 >= 1).
+    col = w[:, i]
+    c = col / jnp.sqrt(jnp.maximum(col @ col, tiny))
+    last = jnp.arange(n) == n - 1
+    sgn = jnp.where(c[-1] < 0, -1.0, 1.0).astype(dtype)
+    h = c + jnp.where(last, sgn, 0.0)
+    hh = h @ h
+    w = _householder(h, hh, w)
+    mean = _householder(h, hh, state.mean)
+    cov = _householder(h, hh, _householder(h, hh, state.cov), axis=1)
+    # Condition on the innovation coordinate (now the last) being 0, then drop it.
     c_last = cov[:, -1]
     c_ll = jnp.maximum(c_last[-1], tiny)
     mean = mean - jnp.outer(c_last, mean[-1]) / c_ll
     cov = cov - jnp.outer(c_last, c_last) / c_ll
     cov = 0.5 * (cov + cov.T)
 
+    # BV slots: move i to the end, shift the later slots up by one (columns of W).
+    idx = jnp.arange(n)
+    perm = jnp.where(idx < i, idx, idx + 1).at[-1].set(i)
     keep = idx < n - 1
     keep2 = keep[:, None] & keep[None, :]
     new = state._replace(
@@ -118,13 +128,33 @@ def _delete(config: SOGPConfig, state: SOGPState) -> tuple[SOGPState, Array]:
         mean=jnp.where(keep[:, None], mean, 0.0),
         cov=jnp.where(keep2, cov, eye),
         gram=jnp.where(keep2, state.gram[perm][:, perm], eye),
-        chol=jnp.where(keep2, chol, eye),
+        inv_sqrt=jnp.where(keep2, w[:, perm], eye),
         size=state.size - 1,
     )
     return new, i.astype(jnp.int32)
 
 
-def update(config: SOGPConfig, state: SOGPState, x, y) -> tuple[SOGPState, UpdateInfo]:
+def refactor(state: SOGPState) -> SOGPState:
+    """Re-derive ``W = L^{-1}`` from a fresh Cholesky factor of ``K_B``; O(m^3).
+
+    The whitened posterior is carried into the new coordinates by ``R = (W_old L)^T`` so that
+    predictions are unchanged (exactly, up to round-off; ``R`` is orthogonal when ``W_old``
+    is exact). Called by :func:`update` every ``config.refactor_every`` samples.
+    """
+    chol = jnp.linalg.cholesky(state.gram)
+    eye = jnp.eye(chol.shape[0], dtype=chol.dtype)
+    rot = (state.inv_sqrt @ chol).T
+    cov = rot @ state.cov @ rot.T
+    return state._replace(
+        inv_sqrt=solve_triangular(chol, eye, lower=True),
+        mean=rot @ state.mean,
+        cov=0.5 * (cov + cov.T),
+    )
+
+
+def update(
+    config: SOGPConfig, state: SOGPState, x, y, *, refactor_now=None
+) -> tuple[SOGPState, UpdateInfo]:
     """Assimilate one sample ``(x, y)``; returns ``(new_state, info)``.
 
     Args:
@@ -133,6 +163,10 @@ def update(config: SOGPConfig, state: SOGPState, x, y) -> tuple[SOGPState, Updat
         x: ``(tau, dim)`` input window.
         y: regression: ``(p,)`` (or ``()`` when ``p == 1``) target; classification: a label,
             ``y > 0`` the positive class (``+1``/``True``), else negative (``-1``/``0``).
+        refactor_now: optional bool scalar overriding the re-factorisation schedule
+            (default: every ``config.refactor_every`` samples by ``state.n_seen``). Under
+            ``vmap`` pass a flag computed from an *unbatched* step counter, so that the
+            ``lax.cond`` stays a branch instead of becoming a select that runs every step.
     """
     dtype = state.mean.dtype
     x = check_window(config, x, dtype)
@@ -146,7 +180,7 @@ def update(config: SOGPConfig, state: SOGPState, x, y) -> tuple[SOGPState, Updat
     noise = jnp.exp(params.log_noise)
     kss = amplitude(params.kernel)
     k = kernel_vector(config, state, x)
-    w = solve_triangular(state.chol, k, lower=True)
+    w = state.inv_sqrt @ k
     gamma = jnp.maximum(kss - w @ w, 0.0)
     sw = state.cov @ w
     mu = w @ state.mean
@@ -157,7 +191,8 @@ def update(config: SOGPConfig, state: SOGPState, x, y) -> tuple[SOGPState, Updat
     full = (gamma > jnp.maximum(params.eps, 100.0 * u) * kss) | (m == 0)
     slot = jnp.arange(state.mean.shape[0]) == m
     g = jnp.sqrt(jnp.maximum(gamma, u * kss))
-    # Full: the new whitened coordinate (prior N(0, 1)) enters through L's new row [w, g].
+    # Full: the new whitened coordinate (prior N(0, 1)) enters with W's new row
+    # [-w^T W / g, 1 / g] (the inverse of L's new row [w, g]).
     # Projected: the sample acts through its projection w on the current basis, scaled by
     # eta = 1 / (1 + gamma r) (Csato & Opper).
     t = jnp.where(full & slot, g, sw)
@@ -169,14 +204,15 @@ def update(config: SOGPConfig, state: SOGPState, x, y) -> tuple[SOGPState, Updat
     k_row = jnp.where(slot, kss, k)
     gram = jnp.where(sel[:, None], k_row[None, :], state.gram)
     gram = jnp.where(sel[None, :], k_row[:, None], gram)
-    chol = jnp.where(sel[:, None], jnp.where(slot, g, w)[None, :], state.chol)
+    w_row = jnp.where(slot, 1.0 / g, -(w @ state.inv_sqrt) / g)
+    inv_sqrt = jnp.where(sel[:, None], w_row[None, :], state.inv_sqrt)
     grown = state._replace(
         basis=jnp.where(sel[:, None, None], x[None], state.basis),
         targets=jnp.where(sel[:, None], y[None], state.targets),
         mean=mean,
         cov=cov,
         gram=gram,
-        chol=chol,
+        inv_sqrt=inv_sqrt,
         size=m + full.astype(jnp.int32),
     )
 
@@ -186,6 +222,10 @@ def update(config: SOGPConfig, state: SOGPState, x, y) -> tuple[SOGPState, Updat
         lambda s: (s, jnp.asarray(-1, jnp.int32)),
         grown,
     )
+    if config.refactor_every > 0 or refactor_now is not None:
+        if refactor_now is None:
+            refactor_now = (state.n_seen + 1) % config.refactor_every == 0
+        new = jax.lax.cond(refactor_now, refactor, lambda s: s, new)
 
     new = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), new, state)
     new = new._replace(

@@ -1,0 +1,220 @@
+"""Encode and validate the chair's CAN frames, defined in ``chair.dbc`` (read by cantools).
+
+Every frame ends with a checksum byte and carries a 4-bit rolling counter, so garbage frames
+(bad checksum, unknown id, wrong length) are rejected here and duplicated or dropped frames
+can be detected by the receiver (:class:`RxFilter`).
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import asdict, dataclass, field
+from importlib import resources
+from typing import Any, NamedTuple
+
+ESTOP_REASONS = {
+    "none": 0,
+    "operator": 1,
+    "command_timeout": 2,
+    "heartbeat_lost": 3,
+    "device_lost": 4,
+    "shutdown": 5,
+    "fault": 6,
+}
+NODE_STATES = {"boot": 0, "ok": 1, "stopped": 2, "fault": 3}
+
+# signal-name prefix of each message's counter/checksum
+_PREFIX = {
+    "EStop": "EStop",
+    "VelocityCommand": "Cmd",
+    "Odometry": "Odom",
+    "ChairHeartbeat": "ChairHB",
+    "HostHeartbeat": "HostHB",
+}
+
+
+def _import_can():
+    try:
+        import can  # type: ignore[import-not-found]
+        import cantools  # type: ignore[import-not-found]
+    except ImportError as err:
+        raise ImportError(
+            "ladjax.io.can needs python-can and cantools: pip install 'ladjax[io]'"
+        ) from err
+    return can, cantools
+
+
+def dbc_path() -> str:
+    """Path of the chair's DBC file shipped with ladjax."""
+    return str(resources.files("ladjax.io.can").joinpath("chair.dbc"))
+
+
+@functools.cache
+def database():
+    """The chair's CAN database (a ``cantools.database.can.Database``)."""
+    _, cantools = _import_can()
+    return cantools.database.load_file(dbc_path())
+
+
+class CanFrameError(ValueError):
+    """A received frame that is not a valid chair frame (unknown id, length or checksum)."""
+
+    def __init__(self, kind: str, message: str) -> None:
+        super().__init__(message)
+        self.kind = kind
+
+
+def checksum(frame_id: int, payload: bytes) -> int:
+    """``0xFF - ((sum(payload) + id_lo + id_hi) & 0xFF)`` over all bytes but the checksum."""
+    return 0xFF - ((sum(payload) + (frame_id & 0xFF) + (frame_id >> 8)) & 0xFF)
+
+
+class Decoded(NamedTuple):
+    """A validated frame.
+
+    Attributes:
+        name: message name from the DBC (``"Odometry"`` ...).
+        signals: physical signal values (SI units), counter and checksum removed.
+        counter: the 4-bit rolling counter.
+        timestamp: the frame's timestamp [s] (bus or recording time).
+    """
+
+    name: str
+    signals: dict[str, float]
+    counter: int
+    timestamp: float
+
+
+def encode(name: str, signals: dict[str, float], counter: int, timestamp: float = 0.0):
+    """Build a ``can.Message`` for message ``name`` with its counter and checksum filled in.
+
+    Physical values outside the DBC range are clamped (a command is never silently wrapped).
+    """
+    can, _ = _import_can()
+    db = database()
+    msg = db.get_message_by_name(name)
+    prefix = _PREFIX[name]
+    values: dict[str, Any] = {}
+    for sig in msg.signals:
+        if sig.name in (f"{prefix}_Counter", f"{prefix}_Checksum"):
+            continue
+        v = float(signals.get(sig.name, 0.0))
+        if sig.minimum is not None and sig.maximum is not None:
+            v = min(max(v, sig.minimum), sig.maximum)
+        values[sig.name] = v
+    values[f"{prefix}_Counter"] = counter & 0xF
+    values[f"{prefix}_Checksum"] = 0
+    data = bytearray(msg.encode(values, scaling=True, strict=False))
+    data[-1] = checksum(msg.frame_id, bytes(data[:-1]))
+    return can.Message(
+        arbitration_id=msg.frame_id, data=bytes(data), is_extended_id=False, timestamp=timestamp
+    )
+
+
+def decode(message) -> Decoded:
+    """Validate and decode a ``can.Message``.
+
+    Raises:
+        CanFrameError: ``kind`` is ``"unknown_id"``, ``"bad_length"``, ``"bad_checksum"`` or
+            ``"error_frame"``.
+    """
+    if getattr(message, "is_error_frame", False) or getattr(message, "is_remote_frame", False):
+        raise CanFrameError("error_frame", "error or remote frame")
+    db = database()
+    try:
+        msg = db.get_message_by_frame_id(message.arbitration_id)
+    except KeyError:
+        raise CanFrameError(
+            "unknown_id", f"unknown CAN id {message.arbitration_id:#x}"
+        ) from None
+    if message.is_extended_id:
+        raise CanFrameError("unknown_id", f"extended id {message.arbitration_id:#x}")
+    data = bytes(message.data)
+    if len(data) != msg.length:
+        raise CanFrameError(
+            "bad_length", f"{msg.name}: expected {msg.length} bytes, got {len(data)}"
+        )
+    if data[-1] != checksum(msg.frame_id, data[:-1]):
+        raise CanFrameError("bad_checksum", f"{msg.name}: checksum mismatch")
+    values = msg.decode(data, decode_choices=False, scaling=True)
+    prefix = _PREFIX[msg.name]
+    counter = int(values.pop(f"{prefix}_Counter"))
+    values.pop(f"{prefix}_Checksum")
+    return Decoded(msg.name, {k: float(v) for k, v in values.items()}, counter, message.timestamp)
+
+
+@dataclass
+class RxStats:
+    """What a receiver accepted and discarded.
+
+    Attributes:
+        ok: frames accepted.
+        unknown_id, bad_length, bad_checksum, error_frame: garbage frames discarded.
+        duplicate: a repeat of the last accepted frame (same counter and data) discarded.
+        late: a frame older than the last accepted one of its id, or older than the
+            staleness limit when it arrived, discarded.
+        dropped: frames missing by the rolling counter (counted, nothing discarded).
+    """
+
+    ok: int = 0
+    unknown_id: int = 0
+    bad_length: int = 0
+    bad_checksum: int = 0
+    error_frame: int = 0
+    duplicate: int = 0
+    late: int = 0
+    dropped: int = 0
+
+    @property
+    def discarded(self) -> int:
+        return (
+            self.unknown_id
+            + self.bad_length
+            + self.bad_checksum
+            + self.error_frame
+            + self.duplicate
+            + self.late
+        )
+
+    def as_dict(self) -> dict[str, int]:
+        return asdict(self)
+
+
+@dataclass
+class RxFilter:
+    """Validate received frames: garbage, duplicates, late frames and counter gaps.
+
+    Args:
+        max_age: a frame whose timestamp is older than ``now - max_age`` is late [s].
+    """
+
+    max_age: float = 0.1
+    stats: RxStats = field(default_factory=RxStats)
+    _last: dict[int, tuple[int, bytes, float]] = field(default_factory=dict, repr=False)
+
+    def accept(self, message, now: float) -> Decoded | None:
+        """Return the decoded frame, or ``None`` (and count why) if it must be discarded."""
+        try:
+            d = decode(message)
+        except CanFrameError as err:
+            setattr(self.stats, err.kind, getattr(self.stats, err.kind) + 1)
+            return None
+        key = message.arbitration_id
+        data = bytes(message.data)
+        last = self._last.get(key)
+        if last is not None:
+            counter, ldata, lts = last
+            if d.counter == counter and data == ldata:
+                self.stats.duplicate += 1
+                return None
+            if d.timestamp < lts:
+                self.stats.late += 1
+                return None
+            gap = (d.counter - counter - 1) & 0xF
+            self.stats.dropped += gap
+        if now - d.timestamp > self.max_age:
+            self.stats.late += 1
+            return None
+        self._last[key] = (d.counter, data, d.timestamp)
+        self.stats.ok += 1
+        return d

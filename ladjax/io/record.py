@@ -1,0 +1,549 @@
+"""Recording sessions as MCAP, reading them back (also truncated ones), and importing logs.
+
+Every stream of a session goes to one MCAP file, one topic per stream, JSON-encoded messages
+stamped with the session clock (``log_time`` in ns):
+
+=========================  ===========================================================
+``/session``               configuration at the start, summary at the end
+``/falcon/<name>``         device samples: grip position, encoders, buttons, force sent
+``/haptics``               paired-controller mode, targets and forces
+``/user/command``          user command (after impairment), demonstrator command, ``h``
+``/chair/command``         velocity command sent to the chair
+``/chair/odometry``        measured velocity
+``/laser``                 15 laser ranges [m]
+``/can/tx``, ``/can/rx``   raw CAN frames (id, hex data, accepted or not)
+``/learner/step``          the exact observation and label given to the LAD step (10 Hz)
+``/policy/output``         what the step returned
+``/learner/digest``        SHA-256 of the learner state after a step
+``/fault``                 safety faults
+=========================  ===========================================================
+
+The file is chunked and flushed every ``flush_interval`` seconds and at once after a fault,
+so a session that dies (power cut, crash) leaves a file that :func:`read_recording` reads up
+to the last flush: it parses records sequentially and stops quietly at a truncated one.
+
+:func:`compile_demonstration` turns a recording into the padded arrays of
+:mod:`ladjax.data.demonstration` at 10 Hz: exactly the learner's samples when
+``/learner/step`` is present, otherwise by zero-order-hold resampling of the raw streams.
+:func:`import_can_log` (BLF/ASC/candump, via python-can) and :func:`import_rosbag` (via
+``rosbags``) convert other logs to the same MCAP layout.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import queue
+import threading
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ladjax.data.demonstration import Demonstration, demonstration
+from ladjax.data.types import N_LASER, EnvironmentState, Label, Observation, UserState
+
+SCHEMA_NAME = "ladjax.json"
+PROFILE = "ladjax"
+FORMAT_VERSION = 1
+
+
+def _import_mcap():
+    try:
+        from mcap.writer import CompressionType, Writer  # type: ignore[import-not-found]
+    except ImportError as err:
+        raise ImportError("recording needs mcap: pip install 'ladjax[io]'") from err
+    return Writer, CompressionType
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, np.generic):
+        return x.item()
+    if hasattr(x, "__array__"):
+        return np.asarray(x).tolist()
+    raise TypeError(f"not JSON serialisable: {type(x).__name__}")
+
+
+def encode_payload(payload: Mapping[str, Any]) -> bytes:
+    """JSON bytes of a message (numpy and JAX arrays become lists; floats round-trip exactly)."""
+    return json.dumps(payload, default=_jsonable, separators=(",", ":")).encode()
+
+
+class Recorder:
+    """Write a session's streams to an MCAP file.
+
+    Args:
+        path: output ``.mcap`` file (parent directories are created).
+        metadata: written to ``/session`` and as MCAP metadata ``ladjax``.
+        threaded: encode and write on a background thread (the live runner) so the control
+            loop only enqueues; ``False`` writes synchronously (deterministic tests).
+        flush_interval: seconds of session time between flushes (the most a crash loses).
+        chunk_size: MCAP chunk size [bytes].
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        metadata: Mapping[str, Any] | None = None,
+        threaded: bool = False,
+        flush_interval: float = 0.5,
+        chunk_size: int = 256 * 1024,
+    ) -> None:
+        writer_cls, compression = _import_mcap()
+        self.path = os.fspath(path)
+        os.makedirs(os.path.dirname(os.path.abspath(self.path)), exist_ok=True)
+        try:
+            import zstandard  # noqa: F401
+
+            comp = compression.ZSTD
+        except ImportError:
+            comp = compression.NONE
+        self._file = open(self.path, "wb")
+        self._w = writer_cls(self._file, chunk_size=chunk_size, compression=comp)
+        self._w.start(profile=PROFILE, library="ladjax")
+        self._schema = self._w.register_schema(
+            SCHEMA_NAME, "jsonschema", json.dumps({"type": "object"}).encode()
+        )
+        self._channels: dict[str, int] = {}
+        self._lock = threading.Lock()
+        self.flush_interval = float(flush_interval)
+        self._last_flush: float | None = None
+        self.messages = 0
+        self._closed = False
+        self._error: BaseException | None = None
+        meta = {"format_version": FORMAT_VERSION, **dict(metadata or {})}
+        self._w.add_metadata("ladjax", {k: json.dumps(v, default=_jsonable) for k, v in meta.items()})
+        self._queue: queue.SimpleQueue | None = None
+        self._thread: threading.Thread | None = None
+        if threaded:
+            self._queue = queue.SimpleQueue()
+            self._thread = threading.Thread(target=self._drain, name="ladjax-recorder", daemon=True)
+            self._thread.start()
+        self.write("/session", 0.0, {"event": "start", "metadata": meta})
+
+    def _channel(self, topic: str) -> int:
+        cid = self._channels.get(topic)
+        if cid is None:
+            cid = self._w.register_channel(topic, "json", self._schema)
+            self._channels[topic] = cid
+        return cid
+
+    def _write_now(self, topic: str, t: float, payload: Mapping[str, Any], flush: bool) -> None:
+        ns = max(int(round(t * 1e9)), 0)
+        with self._lock:
+            self._w.add_message(self._channel(topic), log_time=ns, data=encode_payload(payload), publish_time=ns)
+            self.messages += 1
+            if self._last_flush is None:
+                self._last_flush = t
+            if flush or t - self._last_flush >= self.flush_interval:
+                self._w.flush()
+                self._last_flush = t
+
+    def _drain(self) -> None:
+        assert self._queue is not None
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            try:
+                self._write_now(*item)
+            except BaseException as err:  # keep the loop alive; report on close
+                self._error = err
+
+    def write(self, topic: str, t: float, payload: Mapping[str, Any], flush: bool = False) -> None:
+        """Record ``payload`` on ``topic`` at session time ``t`` [s]; ``flush``: make it durable
+        now (faults). Payload arrays must not be mutated afterwards (threaded mode)."""
+        if self._closed:
+            raise RuntimeError(f"recorder for {self.path!r} is closed")
+        if self._queue is not None:
+            self._queue.put((topic, t, payload, flush))
+        else:
+            self._write_now(topic, t, payload, flush)
+
+    def close(self, summary: Mapping[str, Any] | None = None, t: float = 0.0) -> None:
+        """Write the ``/session`` end message, finish the file (summary, footer) and close it."""
+        if self._closed:
+            return
+        if summary is not None:
+            self.write("/session", t, {"event": "end", "summary": dict(summary)})
+        self._closed = True
+        if self._queue is not None and self._thread is not None:
+            self._queue.put(None)
+            self._thread.join()
+        with self._lock:
+            self._w.finish()
+            self._file.close()
+        if self._error is not None:
+            raise RuntimeError(f"recording to {self.path!r} failed") from self._error
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+@dataclass
+class Recording:
+    """Messages read from an MCAP file.
+
+    Attributes:
+        topics: topic -> list of ``(t [s], payload dict)`` in file order.
+        metadata: the ``ladjax`` metadata record (empty if not reached).
+        truncated: the file ended early (no footer); everything before the cut is here.
+        error: what stopped the reader, if anything.
+        path: the file read.
+    """
+
+    topics: dict[str, list[tuple[float, dict]]] = field(default_factory=dict)
+    metadata: dict[str, Any] = field(default_factory=dict)
+    truncated: bool = False
+    error: str | None = None
+    path: str = ""
+
+    def __getitem__(self, topic: str) -> list[tuple[float, dict]]:
+        return self.topics.get(topic, [])
+
+    def faults(self) -> list[dict]:
+        return [p for _, p in self["/fault"]]
+
+    def summary(self) -> dict | None:
+        for _, p in self["/session"]:
+            if p.get("event") == "end":
+                return p.get("summary")
+        return None
+
+
+def read_recording(path: str | os.PathLike) -> Recording:
+    """Read every message of an MCAP file sequentially, tolerating a truncated end.
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: the file is not MCAP at all (bad magic).
+    """
+    from mcap.records import Channel, Footer, Message, Metadata
+    from mcap.stream_reader import StreamReader
+
+    path = os.fspath(path)
+    rec = Recording(path=path)
+    channels: dict[int, str] = {}
+    with open(path, "rb") as f:
+        head = f.read(8)
+        if len(head) < 8 or not head.startswith(b"\x89MCAP"):
+            raise ValueError(f"{path}: not an MCAP file")
+        f.seek(0)
+        saw_footer = False
+        try:
+            for r in StreamReader(f, record_size_limit=1 << 28).records:
+                if isinstance(r, Channel):
+                    channels[r.id] = r.topic
+                elif isinstance(r, Message):
+                    topic = channels.get(r.channel_id)
+                    if topic is None:
+                        continue
+                    try:
+                        payload = json.loads(r.data)
+                    except (UnicodeDecodeError, json.JSONDecodeError):
+                        continue
+                    rec.topics.setdefault(topic, []).append((r.log_time * 1e-9, payload))
+                elif isinstance(r, Metadata) and r.name == "ladjax":
+                    rec.metadata = {k: json.loads(v) for k, v in r.metadata.items()}
+                elif isinstance(r, Footer):
+                    saw_footer = True
+        except Exception as err:  # a truncated record: keep what came before it
+            rec.error = f"{type(err).__name__}: {err}"
+        rec.truncated = not saw_footer
+    return rec
+
+
+def state_digest(state) -> str:
+    """SHA-256 over every leaf's dtype, shape and bytes (bitwise identity of a pytree)."""
+    import jax
+
+    h = hashlib.sha256()
+    for leaf in jax.tree_util.tree_leaves(state):
+        a = np.asarray(leaf)
+        h.update(f"{a.dtype.str}{a.shape}".encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
+
+
+def learner_inputs(payload: Mapping[str, Any]) -> tuple[Observation, Label | None]:
+    """Rebuild the exact step inputs from a ``/learner/step`` message (same dtype, same bits)."""
+    import jax.numpy as jnp
+
+    dt = np.dtype(payload.get("dtype", "float32"))
+    obs = Observation(
+        user=UserState(
+            velocity=jnp.asarray(np.asarray(payload["velocity"], dt)),
+            command=jnp.asarray(np.asarray(payload["command"], dt)),
+        ),
+        environment=EnvironmentState(laser=jnp.asarray(np.asarray(payload["laser"], dt))),
+    )
+    label = None
+    if payload.get("labelled"):
+        label = Label(h=jnp.asarray(bool(payload["h"])), a=jnp.asarray(np.asarray(payload["a"], dt)))
+    return obs, label
+
+
+def _zoh(times: np.ndarray, stream: list[tuple[float, Any]], max_age: float):
+    """Zero-order hold: index of the last sample at or before each time, and whether it is
+    fresh (exists and is at most ``max_age`` old)."""
+    if not stream:
+        return np.zeros(len(times), int), np.zeros(len(times), bool)
+    ts = np.array([t for t, _ in stream])
+    order = np.argsort(ts, kind="stable")
+    ts = ts[order]
+    i = np.searchsorted(ts, times, side="right") - 1
+    ok = (i >= 0) & (times - ts[np.maximum(i, 0)] <= max_age)
+    return order[np.maximum(i, 0)], ok
+
+
+def compile_demonstration(
+    rec: Recording | str | os.PathLike,
+    rate_hz: float = 10.0,
+    source: str = "auto",
+    laser_fill: float = 4.0,
+    max_age: float | None = None,
+) -> Demonstration:
+    """Compile a recording into a :class:`~ladjax.data.demonstration.Demonstration`.
+
+    Args:
+        rec: a :class:`Recording` or a path.
+        rate_hz: output rate [Hz] (the learner's 10 Hz).
+        source: ``"learner"`` uses ``/learner/step`` (exactly what the step saw; requires
+            ``rate_hz`` to match the session's learner rate), ``"raw"`` resamples
+            ``/chair/odometry``, ``/user/command`` and ``/laser`` by zero-order hold,
+            ``"auto"`` picks ``"learner"`` when present.
+        laser_fill: range [m] used when the recording has no laser at all (CAN-only logs).
+        max_age: a resampled tick whose newest sample of a stream is older than this [s] is
+            masked out (default two output periods).
+
+    Raises:
+        ValueError: if the recording has nothing to compile.
+    """
+    if not isinstance(rec, Recording):
+        rec = read_recording(rec)
+    steps = rec["/learner/step"]
+    if source == "auto":
+        source = "learner" if steps else "raw"
+    meta = {"source": os.path.basename(rec.path), "compiled_from": source}
+    if rec.truncated:
+        meta["truncated"] = True
+    if source == "learner":
+        if not steps:
+            raise ValueError(f"{rec.path}: no /learner/step messages to compile")
+        p = [s for _, s in steps]
+        dt = np.dtype(p[0].get("dtype", "float32"))
+        t = np.array([s["t"] for s in p])
+        obs = Observation(
+            UserState(np.asarray([s["velocity"] for s in p], dt), np.asarray([s["command"] for s in p], dt)),
+            EnvironmentState(np.asarray([s["laser"] for s in p], dt)),
+        )
+        lab = Label(
+            h=np.array([bool(s.get("h", False)) for s in p]),
+            a=np.asarray([s.get("a", [0.0, 0.0]) for s in p], dt),
+        )
+        return demonstration(obs, lab, time=t - t[0], rate_hz=rate_hz, metadata=meta)
+    if source != "raw":
+        raise ValueError(f"source: expected 'auto', 'learner' or 'raw', got {source!r}")
+    odo, cmd, las = rec["/chair/odometry"], rec["/user/command"], rec["/laser"]
+    if not cmd:  # CAN-only logs: the chair command is the user's command
+        cmd = [(t, {"user": p["command"]}) for t, p in rec["/chair/command"]]
+    if not odo and not cmd:
+        raise ValueError(f"{rec.path}: no /chair/odometry or command messages to compile")
+    all_t = [t for s in (odo, cmd, las) for t, _ in s]
+    t0, t1 = min(all_t), max(all_t)
+    period = 1.0 / rate_hz
+    n = int(math.floor((t1 - t0) / period + 1e-9)) + 1
+    times = t0 + period * np.arange(n)
+    max_age = 2.0 * period if max_age is None else max_age
+    io, ok_o = _zoh(times, odo, max_age)
+    ic, ok_c = _zoh(times, cmd, max_age)
+    mask = ok_c & (ok_o if odo else True)
+    vel = np.array([odo[i][1]["velocity"] for i in io]) if odo else np.zeros((n, 2))
+    com = np.array([cmd[i][1]["user"] for i in ic])
+    if las:
+        il, ok_l = _zoh(times, las, max_age)
+        laser = np.array([las[i][1]["ranges"] for i in il])
+        mask &= ok_l
+    else:
+        laser = np.full((n, N_LASER), laser_fill)
+        meta["laser"] = "absent"
+    h = np.array([bool(cmd[i][1].get("h", False)) for i in ic]) & mask
+    a = np.array([cmd[i][1].get("demonstrator", [0.0, 0.0]) for i in ic])
+    dt = np.float32
+    obs = Observation(UserState(vel.astype(dt), com.astype(dt)), EnvironmentState(laser.astype(dt)))
+    return demonstration(
+        obs, Label(h=h, a=a.astype(dt)), time=times - t0, mask=mask, rate_hz=rate_hz, metadata=meta
+    )
+
+
+def _can_messages_to_recording(messages: Iterable, recorder: Recorder) -> dict[str, int]:
+    from ladjax.io.can.codec import RxFilter
+
+    filt = RxFilter(max_age=math.inf)
+    counts = {"frames": 0, "accepted": 0}
+    for msg in messages:
+        counts["frames"] += 1
+        t = float(msg.timestamp)
+        d = filt.accept(msg, t)
+        recorder.write(
+            "/can/rx",
+            t,
+            {
+                "id": msg.arbitration_id,
+                "data": bytes(msg.data).hex(),
+                "accepted": d is not None,
+                "name": None if d is None else d.name,
+            },
+        )
+        if d is None:
+            continue
+        counts["accepted"] += 1
+        if d.name == "Odometry":
+            v = [d.signals["Odom_Linear"], d.signals["Odom_Angular"]]
+            recorder.write("/chair/odometry", t, {"velocity": v})
+        elif d.name == "VelocityCommand":
+            c = [d.signals["Cmd_Linear"], d.signals["Cmd_Angular"]]
+            recorder.write("/chair/command", t, {"command": c})
+    counts.update({f"discarded_{k}": v for k, v in filt.stats.as_dict().items() if k != "ok"})
+    return counts
+
+
+def import_can_log(
+    log_path: str | os.PathLike, out_path: str | os.PathLike
+) -> dict[str, int]:
+    """Convert a python-can log (``.blf``, ``.asc``, candump ``.log``, ...) of the chair's
+    frames to a ladjax MCAP recording. Invalid frames are kept in ``/can/rx`` (marked
+    ``accepted: false``) and counted. Returns the counts."""
+    import can
+
+    log_path = os.fspath(log_path)
+    if not os.path.isfile(log_path):
+        raise FileNotFoundError(log_path)
+    with Recorder(out_path, {"imported_from": os.path.basename(log_path)}) as rec:
+        reader = can.LogReader(log_path)
+        try:
+            counts = _can_messages_to_recording(reader, rec)
+        finally:
+            stop = getattr(reader, "stop", None)
+            if stop is not None:
+                stop()
+        rec.write("/session", 0.0, {"event": "end", "summary": counts})
+    return counts
+
+
+ROS_TOPICS = {"command": "/cmd_vel", "odometry": "/odom", "laser": "/scan", "assist": "/lad/assist"}
+
+
+def laser_segments(ranges, angle_min: float, angle_increment: float, range_max: float) -> list[float]:
+    """Reduce a planar scan to 15 forward segments (min range per segment over -90..90 deg,
+    right-most first); no return reads ``range_max``."""
+    r = np.asarray(ranges, float)
+    ang = angle_min + angle_increment * np.arange(len(r))
+    r = np.where(np.isfinite(r) & (r > 0), np.minimum(r, range_max), range_max)
+    edges = np.linspace(-math.pi / 2, math.pi / 2, N_LASER + 1)
+    out = []
+    for k in range(N_LASER):
+        sel = (ang >= edges[k]) & (ang < edges[k + 1])
+        out.append(float(r[sel].min()) if sel.any() else float(range_max))
+    return out
+
+
+def import_rosbag(
+    bag_path: str | os.PathLike,
+    out_path: str | os.PathLike,
+    topics: Mapping[str, str] | None = None,
+) -> dict[str, int]:
+    """Convert a ROS 1/2 bag to a ladjax MCAP recording (needs ``pip install rosbags``).
+
+    Args:
+        topics: role -> ROS topic; roles ``command`` (geometry_msgs/Twist, the user's
+            command), ``odometry`` (nav_msgs/Odometry), ``laser`` (sensor_msgs/LaserScan) and
+            ``assist`` (std_msgs/Bool, the demonstrator's ``h``); default :data:`ROS_TOPICS`.
+    """
+    try:
+        from rosbags.highlevel import AnyReader  # type: ignore[import-not-found]
+    except ImportError as err:
+        raise ImportError("importing ROS bags needs rosbags: pip install rosbags") from err
+    from pathlib import Path
+
+    roles = {**ROS_TOPICS, **dict(topics or {})}
+    by_topic = {v: k for k, v in roles.items()}
+    counts = dict.fromkeys(roles, 0)
+    h = False
+    with AnyReader([Path(bag_path)]) as reader, Recorder(out_path, {"imported_from": str(bag_path)}) as rec:
+        conns = [c for c in reader.connections if c.topic in by_topic]
+        for conn, ts, raw in reader.messages(connections=conns):
+            role = by_topic[conn.topic]
+            m = reader.deserialize(raw, conn.msgtype)
+            t = ts * 1e-9
+            counts[role] += 1
+            if role == "command":
+                rec.write("/user/command", t, {"user": [m.linear.x, m.angular.z], "h": h})
+            elif role == "odometry":
+                tw = m.twist.twist
+                rec.write("/chair/odometry", t, {"velocity": [tw.linear.x, tw.angular.z]})
+            elif role == "laser":
+                seg = laser_segments(m.ranges, m.angle_min, m.angle_increment, m.range_max)
+                rec.write("/laser", t, {"ranges": seg})
+            elif role == "assist":
+                h = bool(m.data)
+    return counts
+
+
+def replay(
+    rec: Recording | str | os.PathLike,
+    step: Callable,
+    state,
+    check_digests: bool = True,
+) -> ReplayResult:
+    """Run the recorded learner inputs through ``step`` again, in order, one call per sample.
+
+    The same jitted ``step`` on the same backend reproduces the recorded run bitwise (the
+    inputs are stored exactly); with ``check_digests`` each recorded ``/learner/digest`` is
+    compared and the first mismatch reported.
+    """
+    if not isinstance(rec, Recording):
+        rec = read_recording(rec)
+    digests = {p["k"]: p["sha256"] for _, p in rec["/learner/digest"]} if check_digests else {}
+    outputs = []
+    mismatch = None
+    checked = 0
+    for _, p in rec["/learner/step"]:
+        obs, label = learner_inputs(p)
+        state, out = step(state, obs, label)
+        outputs.append(out)
+        k = p["k"]
+        if k in digests:
+            checked += 1
+            if mismatch is None and state_digest(state) != digests[k]:
+                mismatch = k
+    return ReplayResult(state, outputs, len(outputs), checked, mismatch, rec.truncated)
+
+
+@dataclass
+class ReplayResult:
+    """Result of :func:`replay`.
+
+    Attributes:
+        state: learner state after the last replayed step.
+        outputs: the step's outputs, one per sample.
+        n_steps: samples replayed.
+        digests_checked: recorded digests compared.
+        first_mismatch: step index of the first digest that differed (``None``: all equal).
+        truncated: the recording was cut short.
+    """
+
+    state: Any
+    outputs: list
+    n_steps: int
+    digests_checked: int
+    first_mismatch: int | None
+    truncated: bool
