@@ -133,8 +133,10 @@ class Recorder:
             self._channels[topic] = cid
         return cid
 
-    def _write_now(self, topic: str, t: float, payload: Mapping[str, Any], flush: bool) -> None:
-        ns = max(int(round(t * 1e9)), 0)
+    def _write_now(self, topic: str, t: float, payload, flush: bool) -> None:
+        if callable(payload):
+            payload = payload()
+        ns = max(round(t * 1e9), 0)
         with self._lock:
             self._w.add_message(self._channel(topic), log_time=ns, data=encode_payload(payload), publish_time=ns)
             self.messages += 1
@@ -155,9 +157,17 @@ class Recorder:
             except BaseException as err:  # keep the loop alive; report on close
                 self._error = err
 
-    def write(self, topic: str, t: float, payload: Mapping[str, Any], flush: bool = False) -> None:
+    def write(
+        self,
+        topic: str,
+        t: float,
+        payload: Mapping[str, Any] | Callable[[], Mapping[str, Any]],
+        flush: bool = False,
+    ) -> None:
         """Record ``payload`` on ``topic`` at session time ``t`` [s]; ``flush``: make it durable
-        now (faults). Payload arrays must not be mutated afterwards (threaded mode)."""
+        now (faults). Payload arrays must not be mutated afterwards (threaded mode). A callable
+        payload is evaluated by the writer (off the control loop in threaded mode), e.g. a
+        state digest over immutable JAX arrays."""
         if self._closed:
             raise RuntimeError(f"recorder for {self.path!r} is closed")
         if self._queue is not None:
@@ -299,8 +309,9 @@ def _zoh(times: np.ndarray, stream: list[tuple[float, Any]], max_age: float):
     ts = np.array([t for t, _ in stream])
     order = np.argsort(ts, kind="stable")
     ts = ts[order]
-    i = np.searchsorted(ts, times, side="right") - 1
-    ok = (i >= 0) & (times - ts[np.maximum(i, 0)] <= max_age)
+    # 1 us of slack: a sample stamped on the grid (ns-rounded) belongs to that tick
+    i = np.searchsorted(ts, times + 1e-6, side="right") - 1
+    ok = (i >= 0) & (times - ts[np.maximum(i, 0)] <= max_age + 1e-6)
     return order[np.maximum(i, 0)], ok
 
 

@@ -38,7 +38,10 @@ class SimConfig:
         max_laps: number of lap-time slots kept per episode.
         accel_linear: the chair's linear acceleration limit [m/s^2].
         accel_angular: the chair's angular acceleration limit [rad/s^2].
-        lookahead: the driver's pursuit distance along the centreline [m].
+        lookahead: how far ahead along the centreline the driver takes its desired
+            heading from [m].
+        crosstrack_gain: steering towards the centreline: ``atan(gain * lateral offset)``
+            [1/m].
         heading_gain: the driver's turn rate per radian of heading error [1/s].
         heading_stop: heading error [rad] at which the driver stops to turn in place.
         plan_decel: deceleration the driver plans for before turns [m/s^2].
@@ -54,8 +57,9 @@ class SimConfig:
     max_laps: int = 3
     accel_linear: float = 0.7
     accel_angular: float = 2.0
-    lookahead: float = 0.45
-    heading_gain: float = 2.0
+    lookahead: float = 0.2
+    crosstrack_gain: float = 2.0
+    heading_gain: float = 4.0
     heading_stop: float = 1.0
     plan_decel: float = 0.4
     wall_gain: float = 1.2
@@ -73,7 +77,7 @@ class SimConfig:
         for name in (
             "accel_linear",
             "accel_angular",
-            "lookahead",
+            "crosstrack_gain",
             "heading_gain",
             "heading_stop",
             "plan_decel",

@@ -15,6 +15,7 @@ comes from the chair stopping in front of the wall while it rotates slowly.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from ladjax.sim.course import CourseSpec, course_mjcf
@@ -37,48 +38,99 @@ def _room(w: float, h: float) -> list[tuple[float, float, float, float, float]]:
     ]
 
 
-def fig3a() -> CourseSpec:
-    """Fig. 3a: start/finish, one soft right bend, two hard right turns R1, R2, six lefts.
+def _wall(a: tuple[float, float], b: tuple[float, float]) -> tuple[float, float, float, float, float]:
+    """A thin wall box along the segment ``a -> b`` [m]."""
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    return (
+        (a[0] + b[0]) / 2,
+        (a[1] + b[1]) / 2,
+        math.hypot(dx, dy) / 2,
+        _T,
+        math.degrees(math.atan2(dy, dx)),
+    )
 
-    A U-shaped corridor loop around a thin U-shaped island, with a block hanging from the top
-    wall into the "U": the chair goes down the notch's right side, turns right twice at its
-    bottom (R1, R2) and climbs out on the left side.
+
+def _x_at(p: tuple[float, float], q: tuple[float, float], offset: float, y: float) -> float:
+    """x where the line ``p -> q`` shifted ``offset`` to its left crosses height ``y``."""
+    dx, dy = q[0] - p[0], q[1] - p[1]
+    n = math.hypot(dx, dy)
+    ox, oy = -dy / n * offset, dx / n * offset
+    t = (y - (p[1] + oy)) / dy
+    return p[0] + ox + t * dx
+
+
+def fig3a(
+    *,
+    bottom_width: float = 1.5,
+    soft_rise: float = 0.4,
+    notch_depth: float = 1.5,
+    slant_deg: float = 15.0,
+    left_radius: float = 0.9,
+    notch_radius: float = 0.6,
+    hard_radius: float = 0.2,
+    soft_radius: float = 4.0,
+) -> CourseSpec:
+    """Fig. 3a: start/finish, a soft right bend, two hard right turns R1, R2, six lefts.
+
+    A corridor loop (driven counter-clockwise) around a thin U-shaped island, with a
+    dovetail block hanging from the top wall into the "U": the chair goes down the notch's
+    right side, turns right twice at its bottom (R1, R2: 90 + ``slant_deg`` degrees each)
+    and climbs out on the left side. The bottom straight has one soft right bend.
+
+    Args (metres, degrees): ``bottom_width`` of the bottom corridor, ``soft_rise`` of the
+    bottom straight's bend, ``notch_depth`` of the notch sides, ``slant_deg`` of the notch
+    sides from vertical, and the fillet radii of the left turns (``notch_radius`` at the top
+    of the notch), the hard and the soft turns.
     """
     w = 6.2
-    yb = 1.6  # bottom of the island's bar: the bottom corridor is 1.6 m wide
-    hs = 0.45  # rise of the bottom straight's soft bend
-    y_r = yb + 2 * _T + 0.6  # centreline at the notch bottom (R1, R2)
-    y_top = y_r + 1.6  # centreline of the top corridors
-    h = y_top + 0.6
-    x_l, x_r = 1.9, 4.3  # centreline of the notch's two sides
+    c = 0.6  # centreline to wall [m] (1.2 m corridors)
+    off = c + _T  # centreline to a thin wall's centre
+    yb = bottom_width
+    y_r = yb + 2 * _T + c  # centreline at the notch bottom (R1, R2)
+    y_top = y_r + notch_depth  # centreline of the top corridors
+    h = y_top + c
+    tan_a = math.tan(math.radians(slant_deg))
+    x_rb = w - c - off - off / math.cos(math.radians(slant_deg))  # R1, bottom of right side
+    x_rt = x_rb - notch_depth * tan_a
+    x_lb, x_lt = w - x_rb, w - x_rt
     vertices = (
-        (0.6, 0.6),
-        (3.1, 0.6 + hs),
-        (5.6, 0.6),
-        (5.6, y_top),
-        (x_r, y_top),
-        (x_r, y_r),
-        (x_l, y_r),
-        (x_l, y_top),
-        (0.6, y_top),
+        (c, c),
+        (w / 2, c + soft_rise),
+        (w - c, c),
+        (w - c, y_top),
+        (x_rt, y_top),
+        (x_rb, y_r),
+        (x_lb, y_r),
+        (x_lt, y_top),
+        (c, y_top),
     )
-    radii = (0.5, 4.0, 0.5, 0.5, 0.5, 0.25, 0.25, 0.5, 0.5)
+    r_l, r_h = left_radius, hard_radius
+    r_n = notch_radius
+    radii = (r_l, soft_radius, r_l, r_l, r_n, r_h, r_h, r_n, r_l)
     labels = ("L6", "S1", "L1", "L2", "L3", "R1", "R2", "L4", "L5")
+    p3, p4, p5, p6 = vertices[4], vertices[5], vertices[6], vertices[7]
+    y_bar = yb + 2 * _T  # top of the island bar
+    y_arm = y_top - off  # top end of the island arms
+    y_nb = y_r + off  # centre of the notch's bottom wall
     walls = [
         *_room(w, h),
-        _box(1.2, yb, 5.0, yb + 2 * _T),  # island bar
-        _box(1.2, yb + 2 * _T, 1.2 + 2 * _T, y_top - 0.6),  # island left arm
-        _box(5.0 - 2 * _T, yb + 2 * _T, 5.0, y_top - 0.6),  # island right arm
-        _box(x_l + 0.6, y_r + 0.6, x_r - 0.6, h),  # the notch block
+        _box(2 * c, yb, w - 2 * c, yb + 2 * _T),  # island bar
+        # island arms: parallel to the notch sides, on the driver's left
+        _wall((_x_at(p3, p4, off, y_bar), y_bar), (_x_at(p3, p4, off, y_arm), y_arm)),
+        _wall((_x_at(p5, p6, off, y_bar), y_bar), (_x_at(p5, p6, off, y_arm), y_arm)),
+        # the dovetail block: two slanted sides and its bottom, on the driver's right
+        _wall((_x_at(p3, p4, -off, y_nb), y_nb), (_x_at(p3, p4, -off, h), h)),
+        _wall((_x_at(p5, p6, -off, y_nb), y_nb), (_x_at(p5, p6, -off, h), h)),
+        _wall((_x_at(p5, p6, -off, y_nb), y_nb), (_x_at(p3, p4, -off, y_nb), y_nb)),
     ]
     return CourseSpec(
         name="fig3a",
-        description="Paper Fig. 3a: two hard right turns R1, R2, a soft right bend, six lefts",
+        description="Paper Fig. 3a: hard right turns R1, R2, a soft right bend, six lefts",
         vertices=vertices,
         radii=radii,
         labels=labels,
         walls=tuple(walls),
-        start_fraction=0.25,
+        start_fraction=0.2,
         extent=(0.0, 0.0, w, h),
     )
 

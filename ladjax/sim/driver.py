@@ -25,7 +25,6 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
@@ -36,8 +35,12 @@ if TYPE_CHECKING:
     from ladjax.sim.config import EpisodeParams
     from ladjax.sim.env import WheelchairEnv
 
+RIGHT_TURN_NOTICE = 0.05
+"""The demonstrator notices a right turn once ``u_theta < -RIGHT_TURN_NOTICE`` [rad/s]."""
+
 __all__ = [
     "N_LASER",
+    "RIGHT_TURN_NOTICE",
     "clear_ahead",
     "driver_command",
     "footprint_hits",
@@ -87,10 +90,14 @@ def driver_command(
     ds = line.ds
     pts = jnp.asarray(line.points, jnp.float32)
     kappa = jnp.abs(jnp.asarray(line.curvature, jnp.float32))
-    la = max(int(round(cfg.lookahead / ds)), 1)
-    target = pts[(index + la) % n]
-    rel = target - pose[:2]
-    err = _wrap(jnp.arctan2(rel[1], rel[0]) - pose[2])
+    head = jnp.asarray(line.heading, jnp.float32)
+    la = max(int(round(cfg.lookahead / ds)), 0)
+    # desired heading: the path's heading a little ahead, corrected for the lateral offset
+    here = pts[index]
+    h0 = head[index]
+    lateral = -jnp.sin(h0) * (pose[0] - here[0]) + jnp.cos(h0) * (pose[1] - here[1])
+    want = head[(index + la) % n] - jnp.arctan(cfg.crosstrack_gain * lateral)
+    err = _wrap(want - pose[2])
     omega = jnp.clip(cfg.heading_gain * err, -params.omega_max, params.omega_max)
     # speed the path allows: corner speed omega_max / |kappa|, planned deceleration before it
     horizon = int(round((0.7**2 / (2 * cfg.plan_decel) + 0.3) / ds)) + 1
@@ -150,7 +157,3 @@ def footprint_hits(env: WheelchairEnv, pose: Float[Array, "3"]) -> Bool[Array, "
     r_w = jnp.sum(hw[:, None, :] * jnp.abs(jnp.einsum("nad,nkd->nak", axes, ax_w)), -1)
     overlap = jnp.all(dist < r_c + r_w, axis=1)
     return jnp.any(overlap)
-
-
-def _unused() -> None:  # pragma: no cover - keeps jax imported for type checkers
-    jax.numpy.zeros(())

@@ -56,8 +56,11 @@ class SimState(NamedTuple):
         lap_cross: ``(max_laps + 1,)`` time [s] the chair crossed the line for the k-th time
             after completing the checkpoints (NaN until it has).
         checkpoints: ``()`` int, checkpoints (quarter laps) passed in order.
-        zone_time: ``(Z,)`` time spent in each turn zone during the current visit [s].
+        zone_time: ``(Z,)`` time since the user started turning right during the current
+            visit of each zone [s] (0 until then).
         zone_visits: ``(Z,)`` int, entries into each zone.
+        in_zone: ``(Z,)`` bool, inside each zone at the last step.
+        zone_armed: ``(Z,)`` bool, the user has turned right during this visit.
         onsets: ``(max_laps + 1, Z)`` the demonstrator's reaction delay for each visit [s].
         in_collision: ``()`` bool, the footprint overlaps a wall.
         collisions: ``()`` int, collision onsets.
@@ -76,6 +79,8 @@ class SimState(NamedTuple):
     checkpoints: Int[Array, ""]
     zone_time: Float[Array, " Z"]
     zone_visits: Int[Array, " Z"]
+    in_zone: Bool[Array, " Z"]
+    zone_armed: Bool[Array, " Z"]
     onsets: Float[Array, "K Z"]
     in_collision: Bool[Array, ""]
     collisions: Int[Array, ""]
@@ -260,6 +265,8 @@ class WheelchairEnv:
             checkpoints=jnp.zeros((), jnp.int32),
             zone_time=jnp.zeros((z,), jnp.float32),
             zone_visits=jnp.zeros((z,), jnp.int32),
+            in_zone=jnp.zeros((z,), bool),
+            zone_armed=jnp.zeros((z,), bool),
             onsets=onsets.astype(jnp.float32),
             in_collision=jnp.zeros((), bool),
             collisions=jnp.zeros((), jnp.int32),
@@ -302,13 +309,16 @@ class WheelchairEnv:
             environment=EnvironmentState(laser=laser),
         )
         # -- the scripted demonstrator
+        # It watches the user's command: in a hard-turn zone, once the user starts turning
+        # right it reacts after the visit's onset delay and keeps control to the zone's end.
         in_zone, zone = drv.zones(self, state.progress)
-        entered = in_zone & (state.zone_time <= 0)
+        entered = in_zone & ~state.in_zone
         visits = state.zone_visits + entered.astype(jnp.int32)
         visit = jnp.clip(visits - 1, 0, cfg.max_laps)
         onset = jnp.take_along_axis(state.onsets, visit[None, :], axis=0)[0]
         hard = jnp.asarray(course.hard)
-        demo_h = jnp.any(in_zone & hard & (state.zone_time >= onset - 1e-6))
+        armed = in_zone & (state.zone_armed | (user[1] < -drv.RIGHT_TURN_NOTICE))
+        demo_h = jnp.any(armed & hard & (state.zone_time >= onset - 1e-6))
         k_noise = jax.random.fold_in(jax.random.split(params.key)[1], state.step)
         demo_a = desired + params.noise * jax.random.normal(k_noise, (2,), desired.dtype)
         demo_on = demo_h & params.demonstrator
@@ -361,7 +371,7 @@ class WheelchairEnv:
         frac = (line_at - state.progress) / jnp.maximum(progress - state.progress, 1e-9)
         lap_cross = jnp.where(crossing, state.time + dt * frac, state.lap_cross)
         collide = drv.footprint_hits(self, new_pose)
-        zone_time = jnp.where(in_zone, state.zone_time + dt, 0.0)
+        zone_time = jnp.where(armed, state.zone_time + dt, 0.0)
         new_state = state._replace(
             data=data,
             velocity=vel,
@@ -373,6 +383,8 @@ class WheelchairEnv:
             checkpoints=checkpoints,
             zone_time=zone_time,
             zone_visits=visits,
+            in_zone=in_zone,
+            zone_armed=armed,
             in_collision=collide,
             collisions=state.collisions + (collide & ~state.in_collision).astype(jnp.int32),
             collision_steps=state.collision_steps + collide.astype(jnp.int32),

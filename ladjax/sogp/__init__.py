@@ -28,7 +28,7 @@ from ladjax.sogp.state import (
     init,
     precision,
 )
-from ladjax.sogp.update import kernel_vector, refactor, update
+from ladjax.sogp.update import delete, kernel_vector, refactor, update
 
 __all__ = [
     "Prediction",
@@ -40,6 +40,7 @@ __all__ = [
     "active_mask",
     "alpha",
     "covariance_correction",
+    "delete",
     "classifier",
     "from_config",
     "gaussian_coefficients",

@@ -1,6 +1,7 @@
 """State, per-step info and prediction types of the sparse online GP, and ``init``.
 
-The BV set is stored as ``M = capacity + 1`` fixed slots; slots ``0..size-1`` are active.
+The BV set is stored in ``M = capacity + 1`` fixed slots; ``active`` marks the ones in use
+(in no particular order: a deleted BV's slot is reused by the next one).
 
 **Whitened parametrisation.** The textbook state ``(alpha, C, Q)`` is not propagated: ``Q``
 loses accuracy like ``cond(K_B)^2`` and the deletion's ``C`` update subtracts two terms of the
@@ -42,7 +43,10 @@ class SOGPState(NamedTuple):
         gram: ``(M, M)`` ``K_B`` on active slots, identity on inactive ones.
         inv_sqrt: ``(M, M)`` ``W`` with ``W gram W^T = I`` (rows: whitened coordinates,
             columns: BV slots).
-        size: ``()`` int32, number of active BVs ``m``.
+        qc_diag: ``(M,)`` ``diag(Q + C) = diag(W^T cov W)``, the KL deletion score's
+            denominator, kept up to date in O(m^2) per step (recomputed on re-factorisation).
+        active: ``(M,)`` bool, slots holding a BV.
+        size: ``()`` int32, number of active BVs ``m`` (``active.sum()``).
         n_seen: ``()`` int32, samples processed (including skipped ones).
         n_skipped: ``()`` int32, non-finite samples skipped.
     """
@@ -54,6 +58,8 @@ class SOGPState(NamedTuple):
     cov: Float[Array, "M M"]
     gram: Float[Array, "M M"]
     inv_sqrt: Float[Array, "M M"]
+    qc_diag: Float[Array, " M"]
+    active: Bool[Array, " M"]
     size: Int[Array, ""]
     n_seen: Int[Array, ""]
     n_skipped: Int[Array, ""]
@@ -68,7 +74,7 @@ class UpdateInfo(NamedTuple):
         gamma: ``()`` novelty ``k* - k^T Q k`` (absolute).
         novelty: ``()`` relative novelty ``gamma / k*``.
         full: ``()`` bool, the sample became a BV.
-        deleted: ``()`` int32, slot of the deleted BV (before compaction), -1 if none.
+        deleted: ``()`` int32, slot of the deleted BV (freed for the next one), -1 if none.
         skipped: ``()`` bool, the sample was non-finite and ignored.
     """
 
@@ -134,6 +140,8 @@ def init(config: SOGPConfig, params: SOGPParams) -> SOGPState:
         cov=eye,
         gram=eye,
         inv_sqrt=eye,
+        qc_diag=jnp.zeros((m,), dtype),
+        active=jnp.zeros((m,), bool),
         size=jnp.zeros((), jnp.int32),
         n_seen=jnp.zeros((), jnp.int32),
         n_skipped=jnp.zeros((), jnp.int32),
@@ -142,7 +150,7 @@ def init(config: SOGPConfig, params: SOGPParams) -> SOGPState:
 
 def active_mask(state: SOGPState) -> Bool[Array, " M"]:
     """``(M,)`` true on active BV slots."""
-    return jnp.arange(state.mean.shape[0]) < state.size
+    return state.active
 
 
 def _active_block(state: SOGPState, a):

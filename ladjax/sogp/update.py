@@ -8,10 +8,10 @@ Numerics (float32 is the default for speed):
   O(m^2), and a deletion re-factors the compacted ``K_B`` from its exact entries in O(m^3)
   (51 x 51 at the paper's capacity), which also clears any drift accumulated since.
 - ``gamma`` is clamped at zero and a sample is added only if ``gamma > max(eps, 100 u) k*``
-  (``u`` the dtype's unit round-off), so a round-off-sized pivot never enters ``L``.
+  (``u`` the dtype's unit round-off), so a round-off-sized pivot never enters ``W``.
 - Variances are ``gamma + w^T cov w`` (both terms >= 0), floored at ``u k*``.
-- Inside jit a non-finite sample leaves the state untouched except ``n_seen`` and
-  ``n_skipped`` (no ``NaN`` ever reaches the state).
+- Inside jit a non-finite sample is given zero weight: the posterior and the BV set are
+  untouched, ``n_seen`` and ``n_skipped`` count it (no ``NaN`` ever reaches the state).
 """
 
 from __future__ import annotations
@@ -74,61 +74,64 @@ def _householder(h, hh, a, axis: int = 0):
     return a - (2.0 / hh) * jnp.outer(a @ h, h)
 
 
-def _delete(config: SOGPConfig, state: SOGPState) -> tuple[SOGPState, Array]:
-    """Remove the lowest-scoring BV from a state holding ``capacity + 1`` of them.
+def delete(config: SOGPConfig, state: SOGPState, index=None) -> tuple[SOGPState, Array]:
+    """Remove one BV: slot ``index``, or by default the active BV with the lowest score.
+
+    :func:`update` calls this whenever a full update leaves ``capacity + 1`` BVs. Returns the
+    new state and the freed slot.
 
     In whitened coordinates, Csato & Opper's deletion of BV ``i`` is: rotate the whitened
-    basis so that one coordinate is BV ``i``'s innovation (its value given all other BVs,
-    ``c^T v`` with ``c`` the normalised column ``i`` of ``W``), condition the whitened
+    basis so that coordinate ``i`` becomes BV ``i``'s innovation (its value given all other
+    BVs, ``c^T v`` with ``c`` the normalised column ``i`` of ``W``), condition the whitened
     posterior on that coordinate being at its prior value 0, and drop it. The rotation is a
-    Householder reflection, so the whole deletion is O(m^2) and orthogonal (exact to
-    round-off). Expanding ``W^T (.) W`` recovers the textbook ``alpha``/``C``/``Q`` formulas.
+    Householder reflection, so the deletion is O(m^2), orthogonal (exact to round-off) and
+    needs no compaction: slot ``i`` is simply freed. Expanding ``W^T (.) W`` recovers the
+    textbook ``alpha``/``C``/``Q`` formulas.
     """
     n = state.mean.shape[0]
     dtype = state.mean.dtype
-    eye = jnp.eye(n, dtype=dtype)
     tiny = jnp.finfo(dtype).tiny
     w = state.inv_sqrt
 
     # Scores |alpha_i|^2 / (Q_ii + C_ii) (or / Q_ii), with Q + C = W^T cov W.
     alpha = w.T @ state.mean
-    if config.deletion == "kl":
-        denom = jnp.sum(w * (state.cov @ w), axis=0)
-    else:
-        denom = jnp.sum(w * w, axis=0)
+    denom = state.qc_diag if config.deletion == "kl" else jnp.sum(w * w, axis=0)
     score = jnp.sum(alpha * alpha, axis=1) / jnp.maximum(denom, tiny)
-    score = jnp.where(active_mask(state), score, jnp.inf)
-    i = jnp.argmin(score)
+    i = jnp.argmin(jnp.where(state.active, score, jnp.inf)) if index is None else index
+    i = jnp.asarray(i, jnp.int32)
+    slot = jnp.arange(n) == i
 
-    # Reflect c = W[:, i] / |W[:, i]| onto -+e_last (h = c + sign(c_last) e_last, |h|^2 >= 1).
+    # diag(Q + C) after deleting i: P' = P_{-i} - P_{:,i} P_{:,i}^T / P_ii, P = W^T cov W.
     col = w[:, i]
+    p_col = w.T @ (state.cov @ col)
+    qc_diag = state.qc_diag - p_col * p_col / jnp.maximum(p_col[i], tiny)
+
+    # Reflect c = W[:, i] / |W[:, i]| onto -+e_i (h = c + sign(c_i) e_i, so |h|^2 >= 1).
     c = col / jnp.sqrt(jnp.maximum(col @ col, tiny))
-    last = jnp.arange(n) == n - 1
-    sgn = jnp.where(c[-1] < 0, -1.0, 1.0).astype(dtype)
-    h = c + jnp.where(last, sgn, 0.0)
+    h = c + jnp.where(slot, jnp.where(c[i] < 0, -1.0, 1.0), 0.0).astype(dtype)
     hh = h @ h
     w = _householder(h, hh, w)
     mean = _householder(h, hh, state.mean)
     cov = _householder(h, hh, _householder(h, hh, state.cov), axis=1)
-    # Condition on the innovation coordinate (now the last) being 0, then drop it.
-    c_last = cov[:, -1]
-    c_ll = jnp.maximum(c_last[-1], tiny)
-    mean = mean - jnp.outer(c_last, mean[-1]) / c_ll
-    cov = cov - jnp.outer(c_last, c_last) / c_ll
+    # Condition on the innovation coordinate i being 0, then drop it.
+    c_i = cov[:, i]
+    c_ii = jnp.maximum(c_i[i], tiny)
+    mean = mean - jnp.outer(c_i, mean[i]) / c_ii
+    cov = cov - jnp.outer(c_i, c_i) / c_ii
     cov = 0.5 * (cov + cov.T)
 
-    # BV slots: move i to the end, shift the later slots up by one (columns of W).
-    idx = jnp.arange(n)
-    perm = jnp.where(idx < i, idx, idx + 1).at[-1].set(i)
-    keep = idx < n - 1
-    keep2 = keep[:, None] & keep[None, :]
+    cross = slot[:, None] | slot[None, :]
+    diag = slot[:, None] & slot[None, :]
+    pad = jnp.where(diag, 1.0, 0.0).astype(dtype)
     new = state._replace(
-        basis=jnp.where(keep[:, None, None], state.basis[perm], 0.0),
-        targets=jnp.where(keep[:, None], state.targets[perm], 0.0),
-        mean=jnp.where(keep[:, None], mean, 0.0),
-        cov=jnp.where(keep2, cov, eye),
-        gram=jnp.where(keep2, state.gram[perm][:, perm], eye),
-        inv_sqrt=jnp.where(keep2, w[:, perm], eye),
+        basis=state.basis.at[i].set(0.0),
+        targets=state.targets.at[i].set(0.0),
+        mean=mean.at[i].set(0.0),
+        cov=jnp.where(cross, pad, cov),
+        gram=jnp.where(cross, pad, state.gram),
+        inv_sqrt=jnp.where(cross, pad, w),
+        qc_diag=qc_diag.at[i].set(0.0),
+        active=state.active.at[i].set(False),
         size=state.size - 1,
     )
     return new, i.astype(jnp.int32)
@@ -145,10 +148,14 @@ def refactor(state: SOGPState) -> SOGPState:
     eye = jnp.eye(chol.shape[0], dtype=chol.dtype)
     rot = (state.inv_sqrt @ chol).T
     cov = rot @ state.cov @ rot.T
+    cov = 0.5 * (cov + cov.T)
+    inv_sqrt = solve_triangular(chol, eye, lower=True)
+    qc_diag = jnp.sum(inv_sqrt * (cov @ inv_sqrt), axis=0)
     return state._replace(
-        inv_sqrt=solve_triangular(chol, eye, lower=True),
+        inv_sqrt=inv_sqrt,
         mean=rot @ state.mean,
-        cov=0.5 * (cov + cov.T),
+        cov=cov,
+        qc_diag=jnp.where(active_mask(state), qc_diag, 0.0),
     )
 
 
@@ -171,6 +178,8 @@ def update(
     dtype = state.mean.dtype
     x = check_window(config, x, dtype)
     y = check_target(config, y, dtype)
+    # A non-finite sample is replaced by zeros and given zero weight (q = r = 0, no new BV),
+    # which leaves mean, cov and the BV set exactly as they were.
     ok = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(y))
     x = jnp.where(ok, x, 0.0)
     y = jnp.where(ok, y, 0.0)
@@ -186,10 +195,13 @@ def update(
     mu = w @ state.mean
     s2 = jnp.maximum(gamma + w @ sw, u * kss)
     q, r = _coefficients(config, y, mu, s2, noise)
+    q = jnp.where(ok, q, 0.0)
+    r = jnp.where(ok, r, 0.0)
 
     m = state.size
-    full = (gamma > jnp.maximum(params.eps, 100.0 * u) * kss) | (m == 0)
-    slot = jnp.arange(state.mean.shape[0]) == m
+    full = ok & ((gamma > jnp.maximum(params.eps, 100.0 * u) * kss) | (m == 0))
+    free = jnp.argmin(state.active)  # first free slot (one always exists: M = capacity + 1)
+    slot = jnp.arange(state.mean.shape[0]) == free
     g = jnp.sqrt(jnp.maximum(gamma, u * kss))
     # Full: the new whitened coordinate (prior N(0, 1)) enters with W's new row
     # [-w^T W / g, 1 / g] (the inverse of L's new row [w, g]).
@@ -201,24 +213,30 @@ def update(
     cov = state.cov + (scale * r) * jnp.outer(t, t)
 
     sel = full & slot
+    # New row/column of K_B, new row of W (the inverse of L's new row [w, g]); in place.
     k_row = jnp.where(slot, kss, k)
-    gram = jnp.where(sel[:, None], k_row[None, :], state.gram)
-    gram = jnp.where(sel[None, :], k_row[:, None], gram)
+    gram = state.gram.at[free].set(jnp.where(full, k_row, state.gram[free]))
+    gram = gram.at[:, free].set(jnp.where(full, k_row, state.gram[:, free]))
     w_row = jnp.where(slot, 1.0 / g, -(w @ state.inv_sqrt) / g)
-    inv_sqrt = jnp.where(sel[:, None], w_row[None, :], state.inv_sqrt)
+    inv_sqrt = state.inv_sqrt.at[free].set(jnp.where(full, w_row, state.inv_sqrt[free]))
+    # diag(Q + C) = diag(W^T cov W) gains scale r (W^T t)^2, and w_row^2 from the new row.
+    wt = inv_sqrt.T @ t
+    qc_diag = state.qc_diag + (scale * r) * wt * wt + jnp.where(full, w_row * w_row, 0.0)
     grown = state._replace(
-        basis=jnp.where(sel[:, None, None], x[None], state.basis),
-        targets=jnp.where(sel[:, None], y[None], state.targets),
+        basis=state.basis.at[free].set(jnp.where(full, x, state.basis[free])),
+        targets=state.targets.at[free].set(jnp.where(full, y, state.targets[free])),
         mean=mean,
         cov=cov,
         gram=gram,
         inv_sqrt=inv_sqrt,
+        qc_diag=qc_diag,
+        active=state.active | sel,
         size=m + full.astype(jnp.int32),
     )
 
     new, deleted = jax.lax.cond(
         grown.size > config.capacity,
-        lambda s: _delete(config, s),
+        lambda s: delete(config, s),
         lambda s: (s, jnp.asarray(-1, jnp.int32)),
         grown,
     )
@@ -227,7 +245,6 @@ def update(
             refactor_now = (state.n_seen + 1) % config.refactor_every == 0
         new = jax.lax.cond(refactor_now, refactor, lambda s: s, new)
 
-    new = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), new, state)
     new = new._replace(
         n_seen=state.n_seen + 1,
         n_skipped=state.n_skipped + (~ok).astype(jnp.int32),
@@ -237,8 +254,8 @@ def update(
         var=s2,
         gamma=gamma,
         novelty=gamma / kss,
-        full=full & ok,
-        deleted=jnp.where(ok, deleted, -1),
+        full=full,
+        deleted=deleted,
         skipped=~ok,
     )
     return new, info

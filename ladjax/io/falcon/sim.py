@@ -37,18 +37,16 @@ class HandInput(NamedTuple):
 
 
 class ScriptedHand:
-    """A hand following keyframes: linear interpolation of the target, buttons held until the
-    next keyframe.
+    """A hand following keyframes: linear interpolation of the target; buttons and stiffness
+    held until the next keyframe. Time is measured from the first call.
 
     Args:
-        keyframes: ``(t [s], target (3,) [m], buttons)`` in increasing time; before the first
-            and after the last keyframe the nearest one holds.
-        stiffness: hand spring [N/m].
+        keyframes: ``(t [s], target (3,) [m], buttons[, stiffness [N/m]])`` in increasing
+            time; before the first and after the last keyframe the nearest one holds.
+        stiffness: hand spring [N/m] for keyframes that do not give one.
     """
 
-    def __init__(
-        self, keyframes: Sequence[tuple[float, Sequence[float], int]], stiffness: float = 300.0
-    ) -> None:
+    def __init__(self, keyframes: Sequence[tuple], stiffness: float = 300.0) -> None:
         if not keyframes:
             raise ValueError("keyframes: expected at least one (t, target, buttons)")
         self.t = np.array([k[0] for k in keyframes], float)
@@ -56,7 +54,7 @@ class ScriptedHand:
             raise ValueError("keyframes: times must be non-decreasing")
         self.targets = np.array([k[1] for k in keyframes], float).reshape(-1, 3)
         self.buttons = [int(k[2]) for k in keyframes]
-        self.stiffness = float(stiffness)
+        self.stiffnesses = [float(k[3]) if len(k) > 3 else float(stiffness) for k in keyframes]
         self.t0: float | None = None
 
     def __call__(self, t: float) -> HandInput:
@@ -65,7 +63,8 @@ class ScriptedHand:
         s = t - self.t0
         target = np.array([np.interp(s, self.t, self.targets[:, i]) for i in range(3)])
         i = int(np.searchsorted(self.t, s, side="right")) - 1
-        return HandInput(target, self.buttons[max(i, 0)], self.stiffness)
+        i = max(i, 0)
+        return HandInput(target, self.buttons[i], self.stiffnesses[i])
 
 
 def resting_hand(t: float) -> HandInput:
@@ -174,20 +173,23 @@ class SimFirmware:
 
     def _integrate(self, commands, hand: HandInput, dt: float, n_sub: int = 4) -> None:
         g = self.geometry
-        tau = tuple(c * g.torque_per_command for c in commands)
-        f_motor = np.array(self._kin.torque_to_force(tuple(self.position.tolist()), tau))
-        p, v = self.position.copy(), self.velocity.copy()
+        tpc = g.torque_per_command
+        tau = (commands[0] * tpc, commands[1] * tpc, commands[2] * tpc)
+        p = [float(x) for x in self.position]
+        v = [float(x) for x in self.velocity]
+        f_motor = self._kin.torque_to_force((p[0], p[1], p[2]), tau)
+        target = [float(x) for x in hand.target]
+        k, c, m, lim = hand.stiffness, self.damping, self.mass, g.workspace
         h = dt / n_sub
-        target = np.asarray(hand.target, float)
         for _ in range(n_sub):
-            f = f_motor + hand.stiffness * (target - p) - self.damping * v
-            v = v + h * f / self.mass
-            p = p + h * v
-            # the mechanism's end stops
-            hit = np.abs(p) > g.workspace
-            p = np.clip(p, -g.workspace, g.workspace)
-            v = np.where(hit, 0.0, v)
-        self.position, self.velocity = p, v
+            for i in range(3):  # semi-implicit Euler per axis
+                f = f_motor[i] + k * (target[i] - p[i]) - c * v[i]
+                v[i] += h * f / m
+                p[i] += h * v[i]
+                if p[i] > lim or p[i] < -lim:  # the mechanism's end stops
+                    p[i] = lim if p[i] > 0 else -lim
+                    v[i] = 0.0
+        self.position, self.velocity = np.array(p), np.array(v)
 
     def _answer(self, frame) -> None:
         i = self.exchanges

@@ -1,0 +1,39 @@
+"""``ladjax record``: record a (simulated) demonstration session, or import a log, to MCAP."""
+
+from __future__ import annotations
+
+import click
+
+from ladjax.commands.run import _report, run_session, session_options
+
+
+@click.command("record")
+@session_options
+@click.option("--out", "out", type=click.Path(dir_okay=False), required=True,
+              help="Output MCAP file.")
+@click.option("--from-can-log", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="Import a python-can log (.blf/.asc/candump .log) instead of recording.")
+@click.option("--from-rosbag", type=click.Path(exists=True), default=None,
+              help="Import a ROS bag (needs rosbags) instead of recording.")
+def command(falcon, can_iface, duration, policy, realtime, limited, seed, out, from_can_log,
+            from_rosbag):
+    """Record a demonstration session (simulated devices) to an MCAP file, or import a log."""
+    from ladjax.io import record as rec
+
+    if from_can_log and from_rosbag:
+        raise click.UsageError("give at most one of --from-can-log and --from-rosbag")
+    if from_can_log:
+        counts = rec.import_can_log(from_can_log, out)
+        click.echo(f"imported {counts['frames']} frames ({counts['accepted']} valid) to {out}")
+        return
+    if from_rosbag:
+        try:
+            counts = rec.import_rosbag(from_rosbag, out)
+        except ImportError as err:
+            raise click.ClickException(str(err)) from err
+        click.echo(f"imported {counts} messages to {out}")
+        return
+    summary = run_session(falcon, can_iface, duration, policy, realtime, limited, seed,
+                          "demonstrate", out)
+    click.echo(_report(summary))
+    click.echo(f"recorded to {out}")

@@ -1,0 +1,181 @@
+"""A whole paired-haptic session on simulated devices (what ``ladjax run --falcon sim`` runs).
+
+A scripted user drives laps of straight runs and hard right turns with an impaired command
+(right turns clamped) and the limited-control gain; a scripted demonstrator takes over
+(button toggle) for each hard right turn. Both Falcons are :class:`SimFirmware` units behind
+the full codec; the chair is a :class:`SimChair` on a python-can ``virtual`` bus.
+"""
+
+from __future__ import annotations
+
+import uuid
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ladjax.io.can import ChairLink, SimChair, virtual_bus
+from ladjax.io.clock import Clock, ManualClock, MonotonicClock
+from ladjax.io.falcon import FalconDevice, LinkFaults, ScriptedHand, SimFirmware
+from ladjax.io.haptics import CommandMap, PairedControllers
+from ladjax.io.record import Recorder
+from ladjax.io.runner import HapticLoop, Runner, RunnerConfig
+from ladjax.io.standin import POLICIES
+
+
+@dataclass
+class SimSessionConfig:
+    """What to simulate.
+
+    Attributes:
+        duration: session length [s].
+        mode: runner mode (``demonstrate``, ``assist``, ``manual``).
+        limited: impair the user (right turns clamped to 0.15 rad/s, limited-control gain).
+        realtime: wall-clock loops with a force-loop thread; else lockstep simulated time.
+        channel: virtual CAN channel (default: a fresh unique name).
+        record: MCAP output path, or ``None``.
+        cycle: period of the scripted lap pattern [s].
+        user_faults, demonstrator_faults: link faults for the two Falcons.
+        chair_silent_after: the chair stops sending (heartbeat loss) at this time [s].
+        record_devices_every: record every n-th force-loop sample.
+    """
+
+    duration: float = 60.0
+    mode: str = "demonstrate"
+    limited: bool = True
+    realtime: bool = False
+    channel: str | None = None
+    record: str | None = None
+    cycle: float = 12.0
+    user_faults: LinkFaults | None = None
+    demonstrator_faults: LinkFaults | None = None
+    chair_silent_after: float | None = None
+    record_devices_every: int = 1
+    runner: RunnerConfig = field(default_factory=RunnerConfig)
+
+
+def user_script(duration: float, cycle: float = 12.0) -> ScriptedHand:
+    """Straight runs and one hard right turn per cycle (from 5/12 to 8/12 of it), then a
+    gentle left."""
+    s = cycle / 12.0
+    kf = []
+    for c in range(int(np.ceil(duration / cycle)) + 1):
+        t = c * cycle
+        kf += [
+            (t, [0.0, 0.0, 0.0], 0),
+            (t + 0.5 * s, [0.035, 0.0, 0.0], 0),
+            (t + 5.0 * s, [0.035, 0.0, 0.0], 0),
+            (t + 5.3 * s, [0.02, -0.045, 0.0], 0),
+            (t + 8.0 * s, [0.02, -0.045, 0.0], 0),
+            (t + 8.3 * s, [0.035, 0.01, 0.0], 0),
+            (t + 11.7 * s, [0.035, 0.01, 0.0], 0),
+        ]
+    return ScriptedHand(kf)
+
+
+def demonstrator_script(duration: float, cycle: float = 12.0, press: float = 0.1) -> ScriptedHand:
+    """A light hand in standard mode; presses the centre button (for ``press`` seconds) at
+    5.5/12 and 8/12 of each cycle, toggling takeover, and drives the hard turn firmly between."""
+    s = cycle / 12.0
+    light, firm = 20.0, 400.0
+    kf = [(0.0, [0.0, 0.0, 0.0], 0, light)]
+    for c in range(int(np.ceil(duration / cycle)) + 1):
+        t = c * cycle
+        t_on, t_off = t + 5.5 * s, t + 8.0 * s
+        kf += [
+            (t_on, [0.0, 0.0, 0.0], 1, light),
+            (t_on + press, [0.025, -0.05, 0.0], 0, firm),
+            (t_off - press, [0.025, -0.05, 0.0], 0, firm),
+            (t_off, [0.0, 0.0, 0.0], 1, light),
+            (t_off + press, [0.0, 0.0, 0.0], 0, light),
+        ]
+    return ScriptedHand(kf)
+
+
+def build_sim_session(cfg: SimSessionConfig, policy: str = "mean", step=None, state=None,
+                      clock: Clock | None = None) -> tuple[Runner, SimChair]:
+    """Wire a simulated session; returns the runner (devices open) and the chair model."""
+    if clock is None:
+        clock = MonotonicClock() if cfg.realtime else ManualClock()
+    if step is None:
+        step_fn, init = POLICIES[policy]
+        step, state = step_fn, init()
+    channel = cfg.channel or f"ladjax-sim-{uuid.uuid4().hex[:8]}"
+    chair = SimChair(virtual_bus(channel), clock)
+    link = ChairLink(virtual_bus(channel), clock)
+    user = FalconDevice(
+        SimFirmware(clock, user_script(cfg.duration, cfg.cycle), faults=cfg.user_faults),
+        clock=clock,
+        name="user",
+    )
+    demo = None
+    if cfg.mode == "demonstrate":
+        demo = FalconDevice(
+            SimFirmware(
+                clock, demonstrator_script(cfg.duration, cfg.cycle), faults=cfg.demonstrator_faults
+            ),
+            clock=clock,
+            name="demonstrator",
+        )
+    rec = None
+    if cfg.record:
+        meta = {
+            "mode": cfg.mode,
+            "duration": cfg.duration,
+            "limited": cfg.limited,
+            "policy": policy if step is None else getattr(step, "__name__", "custom"),
+            "control_hz": cfg.runner.control_hz,
+            "learner_hz": cfg.runner.learner_hz,
+            "backend": "sim",
+        }
+        rec = Recorder(cfg.record, meta, threaded=cfg.realtime)
+    haptics = HapticLoop(
+        user,
+        demo,
+        clock,
+        controllers=PairedControllers(limited_control=cfg.limited),
+        user_map=CommandMap(right_turn_limit=0.15 if cfg.limited else None),
+        demonstrator_map=CommandMap(),
+        recorder=rec,
+        record_every=cfg.record_devices_every,
+    )
+    if cfg.chair_silent_after is not None:
+        chair.silent_after = clock.now() + cfg.chair_silent_after
+    runner_cfg = cfg.runner
+    if runner_cfg.mode != cfg.mode:
+        runner_cfg = RunnerConfig(**{**runner_cfg.__dict__, "mode": cfg.mode})
+    runner = Runner(
+        step,
+        state,
+        haptics,
+        link,
+        chair.laser,
+        clock,
+        runner_cfg,
+        recorder=rec,
+        peripherals=(chair.tick,),
+    )
+    haptics.open()
+    return runner, chair
+
+
+def run_sim_session(cfg: SimSessionConfig, policy: str = "mean", step=None, state=None,
+                    clock: Clock | None = None) -> tuple[dict, Runner, SimChair]:
+    """Build, run and close a simulated session; returns (summary, runner, chair)."""
+    runner, chair = build_sim_session(cfg, policy, step, state, clock)
+    try:
+        if cfg.realtime:
+            runner.run_realtime(cfg.duration)
+        else:
+            runner.run_lockstep(cfg.duration)
+    finally:
+        summary = runner.close()
+        chair.tick()
+        for bus in (runner.link.bus, chair.bus):
+            bus.shutdown()
+    summary["chair"] = {
+        "pose": chair.pose.tolist(),
+        "velocity": chair.velocity.tolist(),
+        "estop": chair.estop,
+        "collisions": chair.collisions,
+    }
+    return summary, runner, chair
