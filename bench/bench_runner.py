@@ -26,8 +26,9 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--policy", choices=["mean", "kernel"], default="kernel")
     ap.add_argument("--no-record", action="store_true")
-    ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results",
-                                                  "bench_runner.json"))
+    ap.add_argument(
+        "--out", default=os.path.join(os.path.dirname(__file__), "results", "bench_runner.json")
+    )
     args = ap.parse_args()
 
     from ladjax.io.session import SimSessionConfig, run_sim_session

@@ -15,6 +15,7 @@ import click
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     # name: (module defining `command`, one-line help)
     "demo": ("ladjax.commands.demo", "Online learning on a synthetic stream (the first job)."),
+    "simulate": ("ladjax.commands.simulate", "Simulated wheelchair demonstrations (MJX)."),
     "record": ("ladjax.commands.record", "Record a demonstration (or import a log) to MCAP."),
     "replay": ("ladjax.commands.replay", "Replay a recording through the step; check it bitwise."),
     "run": ("ladjax.commands.run", "Run a paired-haptic session on simulated devices."),

@@ -61,8 +61,11 @@ def _msg(**kw):
 
 def test_garbage_frames_are_rejected_with_a_reason():
     good = _msg()
-    bad_sum = can.Message(arbitration_id=good.arbitration_id, data=bytes(good.data[:-1]) + b"\x00",
-                          is_extended_id=False)
+    bad_sum = can.Message(
+        arbitration_id=good.arbitration_id,
+        data=bytes(good.data[:-1]) + b"\x00",
+        is_extended_id=False,
+    )
     with pytest.raises(CanFrameError) as e:
         decode(bad_sum)
     assert e.value.kind == "bad_checksum"
@@ -70,7 +73,11 @@ def test_garbage_frames_are_rejected_with_a_reason():
         decode(can.Message(arbitration_id=0x123, data=b"\x00", is_extended_id=False))
     assert e.value.kind == "unknown_id"
     with pytest.raises(CanFrameError) as e:
-        decode(can.Message(arbitration_id=good.arbitration_id, data=good.data[:3], is_extended_id=False))
+        decode(
+            can.Message(
+                arbitration_id=good.arbitration_id, data=good.data[:3], is_extended_id=False
+            )
+        )
     assert e.value.kind == "bad_length"
 
 
@@ -182,10 +189,16 @@ def test_garbage_on_the_bus_is_discarded_and_counted(buses):
         c.set(i * 0.01)
         chair.tick()
         if i % 10 == 0:
-            b.send(can.Message(arbitration_id=0x180, data=b"\xff" * 7, is_extended_id=False,
-                               timestamp=c.now()))
-            b.send(can.Message(arbitration_id=0x555, data=b"\x01", is_extended_id=False,
-                               timestamp=c.now()))
+            b.send(
+                can.Message(
+                    arbitration_id=0x180, data=b"\xff" * 7, is_extended_id=False, timestamp=c.now()
+                )
+            )
+            b.send(
+                can.Message(
+                    arbitration_id=0x555, data=b"\x01", is_extended_id=False, timestamp=c.now()
+                )
+            )
         link.set_command([0.2, 0.0], c.now())
         link.tick()
     assert not link.faults
@@ -236,3 +249,77 @@ def test_import_golden_asc_and_candump_logs(tmp_path):
     dump.write_text("\n".join(lines) + "\n")
     counts = import_can_log(dump, tmp_path / "dump.mcap")
     assert counts["frames"] == 3 and counts["accepted"] == 2 and counts["discarded_unknown_id"] == 1
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@given(st.floats(-2, 2), st.floats(-3, 3), st.integers(0, 15), st.booleans(), st.booleans())
+@settings(max_examples=100, deadline=None)
+def test_fast_packing_matches_cantools(v, w, counter, estop, wd):
+    db = database()
+    m = encode(
+        "Odometry",
+        {
+            "Odom_Linear": v,
+            "Odom_Angular": w,
+            "Odom_EStop": float(estop),
+            "Odom_WatchdogStop": float(wd),
+        },
+        counter,
+    )
+    ref = db.get_message_by_name("Odometry").decode(m.data, decode_choices=False)
+    assert ref["Odom_Counter"] == counter and ref["Odom_EStop"] == int(estop)
+    assert ref["Odom_Linear"] == pytest.approx(v, abs=5e-4)
+    assert ref["Odom_Angular"] == pytest.approx(w, abs=5e-4)
+    d = decode(m)
+    assert d.signals["Odom_Linear"] == pytest.approx(ref["Odom_Linear"], abs=1e-12)
+    cm = db.get_message_by_name("VelocityCommand")
+    raw = cm.encode(
+        {
+            "Cmd_Linear": round(v, 3),
+            "Cmd_Angular": round(w, 3),
+            "Cmd_Counter": counter,
+            "Cmd_Checksum": 0,
+        }
+    )
+    ours = encode(
+        "VelocityCommand", {"Cmd_Linear": round(v, 3), "Cmd_Angular": round(w, 3)}, counter
+    )
+    assert bytes(ours.data[:-1]) == bytes(raw[:-1])
+
+
+def test_import_blf_log(tmp_path):
+    from ladjax.io.record import import_can_log
+
+    path = tmp_path / "golden.blf"
+    w = can.BLFWriter(str(path))
+    for k in range(10):
+        w.on_message_received(
+            encode("Odometry", {"Odom_Linear": 0.01 * k}, k, timestamp=1.7e9 + 0.02 * k)
+        )
+    w.on_message_received(
+        can.Message(
+            arbitration_id=0x180, data=b"\x00" * 7, is_extended_id=False, timestamp=1.7e9 + 0.5
+        )
+    )
+    w.stop()
+    counts = import_can_log(path, tmp_path / "blf.mcap")
+    assert counts["frames"] == 11 and counts["accepted"] == 10
+    assert counts["discarded_bad_checksum"] == 1
+
+
+def test_cli_record_imports_a_can_log(tmp_path):
+    from click.testing import CliRunner
+
+    from ladjax.cli import main
+
+    log = tmp_path / "x.log"
+    odo = encode("Odometry", {"Odom_Linear": 0.25}, 0)
+    log.write_text(f"(1700000000.000000) can0 180#{bytes(odo.data).hex().upper()}\n")
+    r = CliRunner().invoke(
+        main, ["record", "--from-can-log", str(log), "--out", str(tmp_path / "x.mcap")]
+    )
+    assert r.exit_code == 0, r.output
+    assert "1 frames (1 valid)" in r.output

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from typing import ClassVar
 
 import jax
 import jax.numpy as jnp
@@ -198,7 +199,9 @@ def test_jax_force_map_is_jacobian_transpose():
     np.testing.assert_allclose(np.asarray(torque_to_force(G, p, r.torque)), f, atol=1e-4)
     big = force_to_torque(G, p, 100 * f)
     assert float(jnp.max(jnp.abs(big.commands))) == pytest.approx(G.max_command, rel=1e-5)
-    np.testing.assert_allclose(np.asarray(big.torque), 100 * float(big.scale) * np.asarray(r.torque), rtol=1e-4)
+    np.testing.assert_allclose(
+        np.asarray(big.torque), 100 * float(big.scale) * np.asarray(r.torque), rtol=1e-4
+    )
 
 
 def test_unreachable_angles_do_not_converge():
@@ -279,9 +282,9 @@ def test_homing_timeout_is_a_clear_error():
 
 
 class FakeFtdi:
-    devices: list = []
+    devices: ClassVar[list] = []
     echo = True
-    log: list = []
+    log: ClassVar[list] = []
 
     @classmethod
     def find_all(cls, ids):
@@ -354,7 +357,7 @@ def test_no_firmware_ships_with_ladjax():
     import ladjax
 
     root = os.path.dirname(ladjax.__file__)
-    for dirpath, _, files in os.walk(root):
+    for _dirpath, _, files in os.walk(root):
         for f in files:
             assert not f.lower().endswith((".bin", ".hex", ".fw", ".rom")), f
 
@@ -430,3 +433,26 @@ def test_geometry_is_configurable():
     k = FastKinematics(g)
     th = k.ik((0.01, 0.02, -0.01))
     np.testing.assert_allclose(k.fk(th)[0], (0.01, 0.02, -0.01), atol=1e-9)
+
+
+def test_jax_kinematics_in_float32_and_jitted_wrapper():
+    from ladjax.io.falcon.kinematics import Kinematics
+
+    grid = np.stack(np.meshgrid(*[np.linspace(-W, W, 5)] * 3), -1).reshape(-1, 3)
+    theta = inverse_kinematics(G, jnp.asarray(grid, jnp.float32))
+    assert theta.dtype == jnp.float32
+    res = jax.vmap(lambda t: forward_kinematics(G, t, tol=1e-4))(theta)
+    assert res.position.dtype == jnp.float32 and bool(jnp.all(jnp.isfinite(res.position)))
+    np.testing.assert_allclose(np.asarray(res.position), grid, atol=5e-5)  # 0.05 mm
+    k = Kinematics(G)
+    fast = FastKinematics(G)
+    counts = fast.angles_to_counts(fast.ik((0.03, -0.02, 0.01)))
+    r = k.position(counts)
+    assert bool(r.converged)
+    np.testing.assert_allclose(
+        np.asarray(r.position), fast.fk(fast.counts_to_angles(counts))[0], atol=1e-5
+    )
+    tr = k.commands(r.position, jnp.array([0.0, 0.0, 100.0]))
+    assert float(tr.scale) < 1 and float(jnp.max(jnp.abs(tr.commands))) == pytest.approx(
+        G.max_command, rel=1e-4
+    )

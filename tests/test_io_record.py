@@ -20,8 +20,17 @@ def _write_session(path, n=50, threaded=False, flush_interval=0.1):
             c = rng.normal(size=2).astype(np.float32)
             las = rng.uniform(0, 4, 15).astype(np.float32)
             a = rng.normal(size=2).astype(np.float32)
-            p = {"k": k, "t": t, "dtype": "float32", "velocity": v, "command": c, "laser": las,
-                 "labelled": True, "h": bool(k % 3 == 0), "a": a}
+            p = {
+                "k": k,
+                "t": t,
+                "dtype": "float32",
+                "velocity": v,
+                "command": c,
+                "laser": las,
+                "labelled": True,
+                "h": bool(k % 3 == 0),
+                "a": a,
+            }
             rec.write("/learner/step", t, p)
             rec.write("/chair/odometry", t, {"velocity": v})
             rec.write("/user/command", t, {"user": c, "demonstrator": a, "h": p["h"]})
@@ -55,8 +64,9 @@ def test_compile_learner_and_raw_sources_agree(tmp_path):
     assert np.asarray(d.label.h).tolist() == [s["h"] for s in steps]
     r = compile_demonstration(path, source="raw")
     assert r.n_steps == len(steps) and bool(np.all(r.mask))
-    np.testing.assert_allclose(np.asarray(r.observation.user.velocity),
-                               np.asarray(d.observation.user.velocity))
+    np.testing.assert_allclose(
+        np.asarray(r.observation.user.velocity), np.asarray(d.observation.user.velocity)
+    )
     np.testing.assert_allclose(np.asarray(r.time), np.asarray(d.time), atol=1e-9)
 
 
@@ -104,7 +114,7 @@ def test_not_mcap_is_a_clear_error(tmp_path):
     empty = tmp_path / "empty.mcap"
     with Recorder(empty):
         pass
-    with pytest.raises(ValueError, match="nothing|no /chair"):
+    with pytest.raises(ValueError, match=r"nothing|no /chair"):
         compile_demonstration(empty)
 
 
@@ -115,7 +125,9 @@ def test_state_digest_sees_single_bit_changes():
     b["x"] = b["x"].copy()
     b["x"].view(np.uint32)[2] ^= 1
     assert state_digest(a) != state_digest(b)
-    assert state_digest({"x": np.zeros(2, np.float32)}) != state_digest({"x": -np.zeros(2, np.float32)})
+    assert state_digest({"x": np.zeros(2, np.float32)}) != state_digest(
+        {"x": -np.zeros(2, np.float32)}
+    )
 
 
 def test_rosbag_import_without_rosbags_is_a_clear_error(tmp_path, monkeypatch):
@@ -145,3 +157,70 @@ def test_laser_segments_from_a_scan():
     ranges[90] = 0.5  # straight ahead
     seg = laser_segments(ranges, -np.pi / 2, np.pi / (n - 1), 4.0)
     assert len(seg) == 15 and seg[7] == 0.5 and seg[0] == 3.0
+
+
+def test_rosbag2_import(tmp_path):
+    rosbags = pytest.importorskip("rosbags")
+    del rosbags
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from ladjax.io.record import import_rosbag
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    T = ts.types
+    hdr = T["std_msgs/msg/Header"](
+        stamp=T["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id="base"
+    )
+    vec = T["geometry_msgs/msg/Vector3"]
+    bag = tmp_path / "bag"
+    with Writer(bag, version=9) as w:
+        c_cmd = w.add_connection("/cmd_vel", "geometry_msgs/msg/Twist", typestore=ts)
+        c_odo = w.add_connection("/odom", "nav_msgs/msg/Odometry", typestore=ts)
+        c_scan = w.add_connection("/scan", "sensor_msgs/msg/LaserScan", typestore=ts)
+        c_h = w.add_connection("/lad/assist", "std_msgs/msg/Bool", typestore=ts)
+        for k in range(20):
+            t = 1_000_000_000 + k * 100_000_000
+            tw = T["geometry_msgs/msg/Twist"](
+                linear=vec(x=0.3, y=0.0, z=0.0), angular=vec(x=0.0, y=0.0, z=-0.1 * (k >= 10))
+            )
+            w.write(
+                c_h, t, ts.serialize_cdr(T["std_msgs/msg/Bool"](data=k >= 10), "std_msgs/msg/Bool")
+            )
+            w.write(c_cmd, t + 1, ts.serialize_cdr(tw, "geometry_msgs/msg/Twist"))
+            odo = T["nav_msgs/msg/Odometry"](
+                header=hdr,
+                child_frame_id="base",
+                pose=T["geometry_msgs/msg/PoseWithCovariance"](
+                    pose=T["geometry_msgs/msg/Pose"](
+                        position=T["geometry_msgs/msg/Point"](x=0.0, y=0.0, z=0.0),
+                        orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+                    ),
+                    covariance=np.zeros(36),
+                ),
+                twist=T["geometry_msgs/msg/TwistWithCovariance"](twist=tw, covariance=np.zeros(36)),
+            )
+            w.write(c_odo, t + 2, ts.serialize_cdr(odo, "nav_msgs/msg/Odometry"))
+            scan = T["sensor_msgs/msg/LaserScan"](
+                header=hdr,
+                angle_min=-np.pi / 2,
+                angle_max=np.pi / 2,
+                angle_increment=np.pi / 180,
+                time_increment=0.0,
+                scan_time=0.1,
+                range_min=0.02,
+                range_max=4.0,
+                ranges=np.full(181, 2.0, np.float32),
+                intensities=np.zeros(181, np.float32),
+            )
+            w.write(c_scan, t + 3, ts.serialize_cdr(scan, "sensor_msgs/msg/LaserScan"))
+    counts = import_rosbag(bag, tmp_path / "bag.mcap")
+    assert counts == {"command": 20, "odometry": 20, "laser": 20, "assist": 20, "demonstrator": 0}
+    d = compile_demonstration(tmp_path / "bag.mcap", source="raw")
+    assert d.n_steps == 20 and bool(np.all(d.mask))
+    np.testing.assert_allclose(np.asarray(d.observation.environment.laser), 2.0)
+    h = np.asarray(d.label.h)
+    assert not h[:10].any() and h[10:].all()
+    np.testing.assert_allclose(np.asarray(d.observation.user.command)[15], [0.3, -0.1], atol=1e-6)
+    np.testing.assert_allclose(np.asarray(d.label.a)[15], [0.3, -0.1], atol=1e-6)
+    np.testing.assert_allclose(np.asarray(d.label.a)[5], [0.0, 0.0])

@@ -14,9 +14,9 @@ from click.testing import CliRunner
 
 from ladjax.data.types import features
 from ladjax.io.falcon.sim import LinkFaults
-from ladjax.io.record import read_recording, replay, state_digest
+from ladjax.io.record import haptic_samples, read_recording, replay, state_digest
 from ladjax.io.runner import RunnerConfig
-from ladjax.io.session import SimSessionConfig, run_sim_session
+from ladjax.io.session import SimSessionConfig, build_sim_session, run_sim_session
 
 PERIOD = 0.01
 
@@ -34,8 +34,12 @@ class Out(NamedTuple):
 
 
 def mean_init():
-    return MeanState(jnp.zeros((), jnp.float32), jnp.zeros(19, jnp.float32),
-                     jnp.zeros((), jnp.float32), jnp.zeros(2, jnp.float32))
+    return MeanState(
+        jnp.zeros((), jnp.float32),
+        jnp.zeros(19, jnp.float32),
+        jnp.zeros((), jnp.float32),
+        jnp.zeros(2, jnp.float32),
+    )
 
 
 @jax.jit
@@ -101,10 +105,12 @@ def test_record_then_replay_reproduces_the_state_bitwise(tmp_path):
 
 
 def test_session_drives_the_chair_and_counts_nothing_bad(tmp_path):
-    summary, runner, chair = run_sim_session(_cfg(tmp_path), step=mean_step, state=mean_init())
+    summary, _runner, chair = run_sim_session(_cfg(tmp_path), step=mean_step, state=mean_init())
     for dev in summary["devices"].values():
         assert dev["frames_bad"] == dev["dropped"] == dev["stale"] == 0
-    assert summary["can_rx"]["ok"] > 100 and sum(summary["can_rx"].values()) == summary["can_rx"]["ok"]
+    assert (
+        summary["can_rx"]["ok"] > 100 and sum(summary["can_rx"].values()) == summary["can_rx"]["ok"]
+    )
     rec = read_recording(tmp_path / "s.mcap")
     cmds = np.array([c for _, c in _commands(rec)])
     assert cmds[:, 0].max() > 0.3  # the scripted user drove forward
@@ -115,10 +121,12 @@ def test_session_drives_the_chair_and_counts_nothing_bad(tmp_path):
 
 
 def test_isolated_device_faults_are_counted_not_fatal(tmp_path):
-    faults = LinkFaults(drop={500, 900}, garbage={700}, corrupt={1100}, duplicate={1300},
-                        late={1500})
-    summary, _, _ = run_sim_session(_cfg(tmp_path, user_faults=faults), step=mean_step,
-                                    state=mean_init())
+    faults = LinkFaults(
+        drop={500, 900}, garbage={700}, corrupt={1100}, duplicate={1300}, late={1500}
+    )
+    summary, _, _ = run_sim_session(
+        _cfg(tmp_path, user_faults=faults), step=mean_step, state=mean_init()
+    )
     assert summary["faults"] == []
     u = summary["devices"]["user"]
     assert u["dropped"] == 5 and u["frames_bad"] >= 1 and u["stale"] == 2
@@ -126,14 +134,14 @@ def test_isolated_device_faults_are_counted_not_fatal(tmp_path):
 
 def test_gap_longer_than_the_timeout_stops_the_chair(tmp_path):
     gap = set(range(1200, 1400))  # 200 exchanges at 1 kHz: 200 ms without a user frame
-    summary, runner, chair = run_sim_session(
+    summary, runner, _chair = run_sim_session(
         _cfg(tmp_path, user_faults=LinkFaults(drop=gap)), step=mean_step, state=mean_init()
     )
     assert [f["kind"] for f in summary["faults"]] == ["device_lost"]
     rec = read_recording(tmp_path / "s.mcap")
-    samples = [p for _, p in rec["/falcon/user"]]
+    samples = haptic_samples(rec, "user")
     # the last good sample time, then the first zero command within one period of the expiry
-    t_last = max(p["t"] for p in samples if p["fresh"] and p["t"] < summary["faults"][0]["time"])
+    t_last = max(s.time for s in samples if s.fresh and s.time < summary["faults"][0]["time"])
     cmds = _commands(rec)
     first_zero = next(t for t, c in cmds if t > t_last and not c.any())
     expiry = t_last + runner.config.device_timeout
@@ -143,7 +151,7 @@ def test_gap_longer_than_the_timeout_stops_the_chair(tmp_path):
 
 
 def test_vanished_device_stops_the_chair_and_recording_survives_truncation(tmp_path):
-    summary, _, chair = run_sim_session(
+    summary, _, _chair = run_sim_session(
         _cfg(tmp_path, duration=4.0, user_faults=LinkFaults(vanish_after=2000)),
         step=mean_step,
         state=mean_init(),
@@ -172,15 +180,18 @@ def test_vanished_device_stops_the_chair_and_recording_survives_truncation(tmp_p
 
 
 def test_lost_chair_heartbeat_stops_the_session(tmp_path):
-    summary, _, _ = run_sim_session(_cfg(tmp_path, chair_silent_after=1.0), step=mean_step,
-                                    state=mean_init())
+    summary, _, _ = run_sim_session(
+        _cfg(tmp_path, chair_silent_after=1.0), step=mean_step, state=mean_init()
+    )
     assert [f["kind"] for f in summary["faults"]] == ["heartbeat_lost"]
     assert 1.0 < summary["faults"][0]["time"] <= 1.0 + 0.1 + 2 * PERIOD
 
 
 def test_assist_mode_applies_the_policy_command():
     cfg = _cfg(mode="assist", duration=1.0)
-    summary, runner, chair = run_sim_session(cfg, step=always_assist, state=jnp.zeros((), jnp.int32))
+    summary, runner, _chair = run_sim_session(
+        cfg, step=always_assist, state=jnp.zeros((), jnp.int32)
+    )
     assert summary["faults"] == [] and summary["assisted_steps"] == summary["learner_steps"] == 10
     assert int(runner.state) == 10
     assert runner.link.sent_commands > 90
@@ -216,3 +227,99 @@ def test_cli_run_record_replay(tmp_path):
     from ladjax.data.demonstration import load_demonstrations
 
     assert load_demonstrations(npz).n_steps == 10
+
+
+@pytest.mark.parametrize(
+    "kw, kind",
+    [
+        ({"user_faults": LinkFaults(drop=set(range(1200, 1400)))}, "device_lost"),
+        ({"demonstrator_faults": LinkFaults(vanish_after=1500)}, "device_lost"),
+        ({"chair_silent_after": 1.2}, "heartbeat_lost"),
+    ],
+)
+def test_recording_is_readable_up_to_the_fault_after_a_crash(tmp_path, kw, kind):
+    cfg = _cfg(tmp_path, **kw)
+    runner, chair = build_sim_session(cfg, step=mean_step, state=mean_init())
+    runner.run_lockstep(cfg.duration)
+    assert runner.link.faults[0].kind == kind
+    offsets = list(runner.recorder.flush_offsets)
+    runner.recorder._file.flush()
+    data = (tmp_path / "s.mcap").read_bytes()  # the process "dies" here: no footer
+    runner.link.bus.shutdown()
+    chair.bus.shutdown()
+    # the fault was flushed at once: the file up to the last flush holds it
+    cut = tmp_path / "cut.mcap"
+    for extra in (0, 7, 500):  # a clean cut, and cuts inside a partly written chunk
+        cut.write_bytes(data[: offsets[-1] + extra][: len(data)])
+        rec = read_recording(cut)
+        assert rec.truncated and rec.faults() and rec.faults()[-1]["kind"] == kind
+        ks = [p["k"] for _, p in rec["/learner/step"]]
+        assert ks == list(range(len(ks))) and len(ks) >= 10
+        assert replay(rec, mean_step, mean_init()).first_mismatch is None
+
+
+def test_replay_device_drives_a_session_from_a_recording(tmp_path):
+    from ladjax.io.falcon.replay import ReplayDevice
+
+    cfg = _cfg(tmp_path, duration=2.0)
+    cfg.record_devices_every = 1
+    run_sim_session(cfg, step=mean_step, state=mean_init())
+    samples = haptic_samples(tmp_path / "s.mcap", "user")
+    assert len(samples) > 1900
+    cfg2 = _cfg(duration=1.5, mode="manual")
+    runner, chair = build_sim_session(cfg2, step=mean_step, state=mean_init())
+    runner.haptics.user = ReplayDevice(samples, runner.clock, name="user")
+    runner.haptics.user.open()
+    runner.run_lockstep(cfg2.duration)
+    summary = runner.close()
+    runner.link.bus.shutdown()
+    chair.bus.shutdown()
+    assert summary["faults"] == [] and summary["learner_steps"] == 15
+    assert chair.velocity[0] > 0.1  # the recorded user drives the chair again
+
+
+def test_hardware_session_needs_the_users_firmware(tmp_path):
+    from ladjax.io.can import virtual_bus
+    from ladjax.io.falcon.device import DeviceUnavailable
+    from ladjax.io.session import build_hardware_session
+
+    bus = virtual_bus(f"hw-{uuid.uuid4().hex}")
+    try:
+        with pytest.raises(DeviceUnavailable, match="firmware"):
+            build_hardware_session(
+                mean_step,
+                mean_init(),
+                firmware=str(tmp_path / "none.bin"),
+                laser=lambda: np.full(15, 4.0),
+                bus=bus,
+            )
+    finally:
+        bus.shutdown()
+
+
+def test_hardware_session_wiring_with_simulated_transports(tmp_path):
+    from ladjax.io.can import SimChair, virtual_bus
+    from ladjax.io.clock import MonotonicClock
+    from ladjax.io.falcon.sim import SimFirmware
+    from ladjax.io.session import build_hardware_session
+
+    ch = f"hw-{uuid.uuid4().hex}"
+    host, chair_bus = virtual_bus(ch), virtual_bus(ch)
+    clock = MonotonicClock()
+    chair = SimChair(chair_bus, clock)
+    runner = build_hardware_session(
+        mean_step,
+        mean_init(),
+        firmware="unused",
+        laser=chair.laser,
+        bus=host,
+        record=str(tmp_path / "hw.mcap"),
+        transport_factory=lambda i: SimFirmware(clock),
+    )
+    runner.peripherals = (chair.tick,)
+    runner.run_realtime(0.3)
+    summary = runner.close()
+    host.shutdown()
+    chair_bus.shutdown()
+    assert summary["learner_steps"] >= 1
+    assert read_recording(tmp_path / "hw.mcap").summary() is not None

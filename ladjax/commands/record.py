@@ -9,14 +9,22 @@ from ladjax.commands.run import _report, run_session, session_options
 
 @click.command("record")
 @session_options
-@click.option("--out", "out", type=click.Path(dir_okay=False), required=True,
-              help="Output MCAP file.")
-@click.option("--from-can-log", type=click.Path(exists=True, dir_okay=False), default=None,
-              help="Import a python-can log (.blf/.asc/candump .log) instead of recording.")
-@click.option("--from-rosbag", type=click.Path(exists=True), default=None,
-              help="Import a ROS bag (needs rosbags) instead of recording.")
-def command(falcon, can_iface, duration, policy, realtime, limited, seed, out, from_can_log,
-            from_rosbag):
+@click.option(
+    "--out", "out", type=click.Path(dir_okay=False), required=True, help="Output MCAP file."
+)
+@click.option(
+    "--from-can-log",
+    type=click.Path(exists=True, dir_okay=False),
+    default=None,
+    help="Import a python-can log (.blf/.asc/candump .log) instead of recording.",
+)
+@click.option(
+    "--from-rosbag",
+    type=click.Path(exists=True),
+    default=None,
+    help="Import a ROS bag (needs rosbags) instead of recording.",
+)
+def command(falcon, can_iface, duration, policy, realtime, limited, out, from_can_log, from_rosbag):
     """Record a demonstration session (simulated devices) to an MCAP file, or import a log."""
     from ladjax.io import record as rec
 
@@ -33,7 +41,8 @@ def command(falcon, can_iface, duration, policy, realtime, limited, seed, out, f
             raise click.ClickException(str(err)) from err
         click.echo(f"imported {counts} messages to {out}")
         return
-    summary = run_session(falcon, can_iface, duration, policy, realtime, limited, seed,
-                          "demonstrate", out)
+    summary = run_session(
+        falcon, can_iface, duration, policy, realtime, limited, "demonstrate", out
+    )
     click.echo(_report(summary))
     click.echo(f"recorded to {out}")

@@ -7,12 +7,26 @@ import click
 
 @click.command("replay")
 @click.argument("recording", type=click.Path(exists=True, dir_okay=False))
-@click.option("--policy", type=click.Choice(["mean", "kernel"]), default="mean",
-              show_default=True, help="The stand-in policy the session ran.")
-@click.option("--npz", type=click.Path(dir_okay=False), default=None,
-              help="Also compile the recording to a demonstration .npz file.")
-@click.option("--source", type=click.Choice(["auto", "learner", "raw"]), default="auto",
-              show_default=True, help="What to compile: the learner's samples or raw streams.")
+@click.option(
+    "--policy",
+    type=click.Choice(["mean", "kernel"]),
+    default="mean",
+    show_default=True,
+    help="The stand-in policy the session ran.",
+)
+@click.option(
+    "--npz",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="Also compile the recording to a demonstration .npz file.",
+)
+@click.option(
+    "--source",
+    type=click.Choice(["auto", "learner", "raw"]),
+    default="auto",
+    show_default=True,
+    help="What to compile: the learner's samples or raw streams.",
+)
 def command(recording, policy, npz, source):
     """Replay RECORDING's learner inputs through the same jitted step and compare digests."""
     from ladjax.data.demonstration import save_demonstrations
@@ -34,9 +48,7 @@ def command(recording, policy, npz, source):
             if res.first_mismatch is None
             else f"DIFFERS from step {res.first_mismatch}"
         )
-        click.echo(
-            f"replayed {res.n_steps} steps, {res.digests_checked} digests checked: {status}"
-        )
+        click.echo(f"replayed {res.n_steps} steps, {res.digests_checked} digests checked: {status}")
         if res.first_mismatch is not None:
             raise SystemExit(1)
     if npz:

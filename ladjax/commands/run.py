@@ -29,7 +29,8 @@ def _report(summary: dict) -> str:
     lines.append(
         "faults: none"
         if not faults
-        else "faults: " + "; ".join(f"{f['kind']} at {f['time']:.2f} s ({f['detail']})" for f in faults)
+        else "faults: "
+        + "; ".join(f"{f['kind']} at {f['time']:.2f} s ({f['detail']})" for f in faults)
     )
     return "\n".join(lines)
 
@@ -37,26 +38,54 @@ def _report(summary: dict) -> str:
 def session_options(f):
     for opt in reversed(
         [
-            click.option("--falcon", type=click.Choice(["sim"]), default="sim", show_default=True,
-                         help="Haptic backend (real Falcons: use the Python API, see the README)."),
-            click.option("--can", "can_iface", type=click.Choice(["virtual"]), default="virtual",
-                         show_default=True, help="python-can interface of the simulated chair."),
-            click.option("--duration", type=float, default=60.0, show_default=True,
-                         help="Session length [s]."),
-            click.option("--policy", type=click.Choice(["mean", "kernel"]), default="mean",
-                         show_default=True, help="Stand-in policy until the LAD step exists."),
-            click.option("--realtime/--fast", default=False, show_default=True,
-                         help="Wall-clock loops with a force-loop thread, or simulated time."),
-            click.option("--limited/--no-limited", default=True, show_default=True,
-                         help="Impair right turns and apply the limited-control gain."),
-            click.option("--seed", type=int, default=0, show_default=True),
+            click.option(
+                "--falcon",
+                type=click.Choice(["sim"]),
+                default="sim",
+                show_default=True,
+                help="Haptic backend (real Falcons: use the Python API, see the README).",
+            ),
+            click.option(
+                "--can",
+                "can_iface",
+                type=click.Choice(["virtual"]),
+                default="virtual",
+                show_default=True,
+                help="python-can interface of the simulated chair.",
+            ),
+            click.option(
+                "--duration",
+                type=float,
+                default=60.0,
+                show_default=True,
+                help="Session length [s].",
+            ),
+            click.option(
+                "--policy",
+                type=click.Choice(["mean", "kernel"]),
+                default="mean",
+                show_default=True,
+                help="Stand-in policy until the LAD step exists.",
+            ),
+            click.option(
+                "--realtime/--fast",
+                default=False,
+                show_default=True,
+                help="Wall-clock loops with a force-loop thread, or simulated time.",
+            ),
+            click.option(
+                "--limited/--no-limited",
+                default=True,
+                show_default=True,
+                help="Impair right turns and apply the limited-control gain.",
+            ),
         ]
     ):
         f = opt(f)
     return f
 
 
-def run_session(falcon, can_iface, duration, policy, realtime, limited, seed, mode, record):
+def run_session(falcon, can_iface, duration, policy, realtime, limited, mode, record):
     from ladjax.io.session import SimSessionConfig, run_sim_session
 
     cfg = SimSessionConfig(
@@ -68,12 +97,21 @@ def run_session(falcon, can_iface, duration, policy, realtime, limited, seed, mo
 
 @click.command("run")
 @session_options
-@click.option("--mode", type=click.Choice(["demonstrate", "assist", "manual"]),
-              default="demonstrate", show_default=True)
-@click.option("--record", "record", type=click.Path(dir_okay=False), default=None,
-              help="Also record the session to this MCAP file.")
+@click.option(
+    "--mode",
+    type=click.Choice(["demonstrate", "assist", "manual"]),
+    default="demonstrate",
+    show_default=True,
+)
+@click.option(
+    "--record",
+    "record",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="Also record the session to this MCAP file.",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print the full summary as JSON.")
-def command(falcon, can_iface, duration, policy, realtime, limited, seed, mode, record, as_json):
+def command(falcon, can_iface, duration, policy, realtime, limited, mode, record, as_json):
     """Run a paired-haptic session on simulated Falcons and a chair on a virtual CAN bus."""
-    summary = run_session(falcon, can_iface, duration, policy, realtime, limited, seed, mode, record)
+    summary = run_session(falcon, can_iface, duration, policy, realtime, limited, mode, record)
     click.echo(json.dumps(summary, indent=2) if as_json else _report(summary))

@@ -101,11 +101,9 @@ def observation(
     from ladjax.data.validate import validate_observation
 
     obs = Observation(
-        user=UserState(velocity=jnp.asarray(velocity), command=jnp.asarray(command)),
-        environment=EnvironmentState(laser=jnp.asarray(laser)),
-        assistant=None
-        if assistant_command is None
-        else AssistantState(command=jnp.asarray(assistant_command)),
+        user=UserState(velocity=velocity, command=command),
+        environment=EnvironmentState(laser=laser),
+        assistant=None if assistant_command is None else AssistantState(command=assistant_command),
     )
     return validate_observation(obs)
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -54,6 +55,14 @@ def check_array(
     """
     if value is None:
         raise ValueError(f"{name}: missing (expected an array of shape {_fmt(trailing)} {units})")
+    if not isinstance(value, jax.Array | jax.core.Tracer):
+        np_value = np.asarray(value)
+        if np_value.dtype.kind not in "biuf":
+            raise TypeError(
+                f"{name}: expected a real floating dtype{' ' + units if units else ''}, "
+                f"got {np_value.dtype}"
+            )
+        value = np_value
     try:
         arr = jnp.asarray(value)
     except TypeError as err:

@@ -1,0 +1,18 @@
+"""Real I/O for ladjax (paper §6): haptic devices, paired controllers, CAN, recording, runner.
+
+Submodules (import them directly; optional dependencies load only with the one that needs
+them, so ``import ladjax.io`` itself is free):
+
+* :mod:`ladjax.io.falcon` - the Falcon's frame codec, delta-robot kinematics, and backends
+  (FTDI hardware with *your* firmware file, a simulated unit, replay);
+  :mod:`ladjax.io.joystick` - a gamepad as a force-less device (pygame);
+* :mod:`ladjax.io.haptics` - the paired PD controllers of eq. 9 / Table 2, the mode switch,
+  limited control, the grip-to-command map;
+* :mod:`ladjax.io.can` - the chair's DBC frames, the host link and its watchdog, a simulated
+  chair (python-can, cantools);
+* :mod:`ladjax.io.record` - MCAP recording, truncation-tolerant reading, compiling to
+  demonstration arrays, bitwise replay, CAN-log and ROS-bag import (mcap);
+* :mod:`ladjax.io.runner` - the real-time loops; :mod:`ladjax.io.session` - a whole simulated
+  session; :mod:`ladjax.io.standin` - stand-in policies with the LAD ``step`` protocol;
+* :mod:`ladjax.io.clock` - wall and manual clocks (every timeout takes an injected clock).
+"""

@@ -133,7 +133,9 @@ class PairedControllers:
             g = PDGains((g.kp[0], self.limited_kp_y, g.kp[2]), g.kd)
         return g
 
-    def __call__(self, t: float, user_position, demonstrator_position, assist: bool) -> PairedOutput:
+    def __call__(
+        self, t: float, user_position, demonstrator_position, assist: bool
+    ) -> PairedOutput:
         """Forces for both units at time ``t`` [s] given both grips (3,) [m] and the mode."""
         c_u = np.asarray(user_position, float)
         c_d = np.asarray(demonstrator_position, float)

@@ -5,8 +5,9 @@ stamped with the session clock (``log_time`` in ns):
 
 =========================  ===========================================================
 ``/session``               configuration at the start, summary at the end
-``/falcon/<name>``         device samples: grip position, encoders, buttons, force sent
-``/haptics``               paired-controller mode, targets and forces
+``/falcon/<name>``         device samples (10 per message, as columns): time, grip
+                           position, encoders, buttons, homed, fresh, force sent
+``/haptics``               paired-controller mode, targets and gains (10 per message)
 ``/user/command``          user command (after impairment), demonstrator command, ``h``
 ``/chair/command``         velocity command sent to the chair
 ``/chair/odometry``        measured velocity
@@ -114,10 +115,14 @@ class Recorder:
         self.flush_interval = float(flush_interval)
         self._last_flush: float | None = None
         self.messages = 0
+        self.flush_offsets: list[int] = []
+        """File size after each flush: a crash loses nothing before the last of these."""
         self._closed = False
         self._error: BaseException | None = None
         meta = {"format_version": FORMAT_VERSION, **dict(metadata or {})}
-        self._w.add_metadata("ladjax", {k: json.dumps(v, default=_jsonable) for k, v in meta.items()})
+        self._w.add_metadata(
+            "ladjax", {k: json.dumps(v, default=_jsonable) for k, v in meta.items()}
+        )
         self._queue: queue.SimpleQueue | None = None
         self._thread: threading.Thread | None = None
         if threaded:
@@ -138,13 +143,16 @@ class Recorder:
             payload = payload()
         ns = max(round(t * 1e9), 0)
         with self._lock:
-            self._w.add_message(self._channel(topic), log_time=ns, data=encode_payload(payload), publish_time=ns)
+            self._w.add_message(
+                self._channel(topic), log_time=ns, data=encode_payload(payload), publish_time=ns
+            )
             self.messages += 1
             if self._last_flush is None:
                 self._last_flush = t
             if flush or t - self._last_flush >= self.flush_interval:
                 self._w.flush()
                 self._last_flush = t
+                self.flush_offsets.append(self._file.tell())
 
     def _drain(self) -> None:
         assert self._queue is not None
@@ -271,6 +279,37 @@ def read_recording(path: str | os.PathLike) -> Recording:
     return rec
 
 
+def haptic_samples(rec: Recording | str | os.PathLike, name: str = "user") -> list:
+    """The ``/falcon/<name>`` samples of a recording as
+    :class:`~ladjax.io.falcon.device.HapticSample` s (for
+    :class:`~ladjax.io.falcon.replay.ReplayDevice`)."""
+    from ladjax.io.falcon.device import HapticSample
+
+    if not isinstance(rec, Recording):
+        rec = read_recording(rec)
+    keys = ("t", "position", "encoders", "buttons", "homed", "fresh")
+    out = []
+    for _, p in rec[f"/falcon/{name}"]:
+        # batched messages hold columns (lists over samples); single ones hold one sample
+        rows = (
+            zip(*(p[k] for k in keys), strict=True)
+            if isinstance(p["t"], list)
+            else [tuple(p[k] for k in keys)]
+        )
+        for t, pos, enc, buttons, homed, fresh in rows:
+            out.append(
+                HapticSample(
+                    float(t),
+                    np.asarray(pos, float),
+                    tuple(enc),
+                    int(buttons),
+                    bool(homed),
+                    bool(fresh),
+                )
+            )
+    return out
+
+
 def state_digest(state) -> str:
     """SHA-256 over every leaf's dtype, shape and bytes (bitwise identity of a pytree)."""
     import jax
@@ -297,7 +336,9 @@ def learner_inputs(payload: Mapping[str, Any]) -> tuple[Observation, Label | Non
     )
     label = None
     if payload.get("labelled"):
-        label = Label(h=jnp.asarray(bool(payload["h"])), a=jnp.asarray(np.asarray(payload["a"], dt)))
+        label = Label(
+            h=jnp.asarray(bool(payload["h"])), a=jnp.asarray(np.asarray(payload["a"], dt))
+        )
     return obs, label
 
 
@@ -353,7 +394,10 @@ def compile_demonstration(
         dt = np.dtype(p[0].get("dtype", "float32"))
         t = np.array([s["t"] for s in p])
         obs = Observation(
-            UserState(np.asarray([s["velocity"] for s in p], dt), np.asarray([s["command"] for s in p], dt)),
+            UserState(
+                np.asarray([s["velocity"] for s in p], dt),
+                np.asarray([s["command"] for s in p], dt),
+            ),
             EnvironmentState(np.asarray([s["laser"] for s in p], dt)),
         )
         lab = Label(
@@ -371,7 +415,7 @@ def compile_demonstration(
     all_t = [t for s in (odo, cmd, las) for t, _ in s]
     t0, t1 = min(all_t), max(all_t)
     period = 1.0 / rate_hz
-    n = int(math.floor((t1 - t0) / period + 1e-9)) + 1
+    n = math.floor((t1 - t0) / period + 1e-9) + 1
     times = t0 + period * np.arange(n)
     max_age = 2.0 * period if max_age is None else max_age
     io, ok_o = _zoh(times, odo, max_age)
@@ -427,9 +471,7 @@ def _can_messages_to_recording(messages: Iterable, recorder: Recorder) -> dict[s
     return counts
 
 
-def import_can_log(
-    log_path: str | os.PathLike, out_path: str | os.PathLike
-) -> dict[str, int]:
+def import_can_log(log_path: str | os.PathLike, out_path: str | os.PathLike) -> dict[str, int]:
     """Convert a python-can log (``.blf``, ``.asc``, candump ``.log``, ...) of the chair's
     frames to a ladjax MCAP recording. Invalid frames are kept in ``/can/rx`` (marked
     ``accepted: false``) and counted. Returns the counts."""
@@ -450,10 +492,18 @@ def import_can_log(
     return counts
 
 
-ROS_TOPICS = {"command": "/cmd_vel", "odometry": "/odom", "laser": "/scan", "assist": "/lad/assist"}
+ROS_TOPICS = {
+    "command": "/cmd_vel",
+    "odometry": "/odom",
+    "laser": "/scan",
+    "assist": "/lad/assist",
+    "demonstrator": "/lad/demonstrator_cmd",
+}
 
 
-def laser_segments(ranges, angle_min: float, angle_increment: float, range_max: float) -> list[float]:
+def laser_segments(
+    ranges, angle_min: float, angle_increment: float, range_max: float
+) -> list[float]:
     """Reduce a planar scan to 15 forward segments (min range per segment over -90..90 deg,
     right-most first); no return reads ``range_max``."""
     r = np.asarray(ranges, float)
@@ -477,7 +527,10 @@ def import_rosbag(
     Args:
         topics: role -> ROS topic; roles ``command`` (geometry_msgs/Twist, the user's
             command), ``odometry`` (nav_msgs/Odometry), ``laser`` (sensor_msgs/LaserScan) and
-            ``assist`` (std_msgs/Bool, the demonstrator's ``h``); default :data:`ROS_TOPICS`.
+            ``assist`` (std_msgs/Bool, the demonstrator's ``h``), ``demonstrator``
+            (geometry_msgs/Twist, the demonstrator's command ``a``; without it ``a`` is the
+            command while ``h``); default :data:`ROS_TOPICS`. Roles whose topic is absent from
+            the bag are skipped.
     """
     try:
         from rosbags.highlevel import AnyReader  # type: ignore[import-not-found]
@@ -489,7 +542,17 @@ def import_rosbag(
     by_topic = {v: k for k, v in roles.items()}
     counts = dict.fromkeys(roles, 0)
     h = False
-    with AnyReader([Path(bag_path)]) as reader, Recorder(out_path, {"imported_from": str(bag_path)}) as rec:
+    demo: list[float] | None = None
+    try:
+        from rosbags.typesys import Stores, get_typestore  # type: ignore[import-not-found]
+
+        default_store = get_typestore(Stores.ROS2_HUMBLE)
+    except ImportError:  # older rosbags
+        default_store = None
+    with (
+        AnyReader([Path(bag_path)], default_typestore=default_store) as reader,
+        Recorder(out_path, {"imported_from": str(bag_path)}) as rec,
+    ):
         conns = [c for c in reader.connections if c.topic in by_topic]
         for conn, ts, raw in reader.messages(connections=conns):
             role = by_topic[conn.topic]
@@ -497,7 +560,11 @@ def import_rosbag(
             t = ts * 1e-9
             counts[role] += 1
             if role == "command":
-                rec.write("/user/command", t, {"user": [m.linear.x, m.angular.z], "h": h})
+                u = [m.linear.x, m.angular.z]
+                a = demo if demo is not None else (u if h else [0.0, 0.0])
+                rec.write("/user/command", t, {"user": u, "demonstrator": a, "h": h})
+            elif role == "demonstrator":
+                demo = [m.linear.x, m.angular.z]
             elif role == "odometry":
                 tw = m.twist.twist
                 rec.write("/chair/odometry", t, {"velocity": [tw.linear.x, tw.angular.z]})

@@ -24,12 +24,13 @@ Loop latency and the step's latency are kept for p50/p99 and overrun counts.
 
 from __future__ import annotations
 
+import gc
 import sys
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import jax
 import numpy as np
@@ -85,7 +86,8 @@ class HapticLoop:
         demonstrator_map: grip -> demonstrator command (no impairment).
         toggle: the demonstrator's button -> ``h_t``.
         rate_hz: loop rate [Hz] when run as a thread.
-        recorder: records ``/falcon/*`` every ``record_every``-th tick and ``/haptics``.
+        recorder: records ``/falcon/<name>`` and ``/haptics`` every ``record_every``-th tick,
+            ``record_batch`` samples per message (columns: lists over the samples).
     """
 
     def __init__(
@@ -100,6 +102,7 @@ class HapticLoop:
         rate_hz: float = 1000.0,
         recorder: Recorder | None = None,
         record_every: int = 1,
+        record_batch: int = 10,
     ) -> None:
         self.user, self.demonstrator, self.clock = user, demonstrator, clock
         self.controllers = controllers if controllers is not None else PairedControllers()
@@ -109,6 +112,8 @@ class HapticLoop:
         self.rate_hz = float(rate_hz)
         self.recorder = recorder
         self.record_every = max(int(record_every), 1)
+        self.record_batch = max(int(record_batch), 1)
+        self._rows: dict[str, list[tuple]] = {}
         self.ticks = 0
         self.overruns = 0
         self._f_user = np.zeros(3)
@@ -127,6 +132,7 @@ class HapticLoop:
     def close(self) -> None:
         """Stop the thread, zero the forces and close the devices."""
         self.stop()
+        self._flush_rows()
         for dev in (self.user, self.demonstrator):
             if dev is None:
                 continue
@@ -138,6 +144,32 @@ class HapticLoop:
                 dev.close()
             except Exception:
                 pass
+
+    _COLUMNS: ClassVar[dict[str, tuple[str, ...]]] = {
+        "falcon": ("t", "position", "encoders", "buttons", "homed", "fresh", "force"),
+        "haptics": ("t", "assist", "target_user", "target_demonstrator", "kp_user"),
+    }
+
+    def _buffer(self, topic: str, now: float, *row) -> None:
+        """Collect ``record_batch`` rows per message: one JSON message per 10 samples costs
+        a tenth of the recorder's time, which the 1 kHz loop and the GIL notice."""
+        buf = self._rows.setdefault(topic, [])
+        buf.append(row)
+        if len(buf) >= self.record_batch:
+            self._flush_rows(topic)
+
+    def _flush_rows(self, topic: str | None = None) -> None:
+        if self.recorder is None:
+            return
+        for name in [topic] if topic is not None else list(self._rows):
+            rows = self._rows.get(name)
+            if not rows:
+                continue
+            cols = self._COLUMNS["haptics" if name == "/haptics" else "falcon"]
+            self.recorder.write(
+                name, rows[0][0], {c: [r[i] for r in rows] for i, c in enumerate(cols)}
+            )
+            self._rows[name] = []
 
     def snapshot(self) -> HapticSnapshot | None:
         with self._lock:
@@ -163,7 +195,10 @@ class HapticLoop:
                         now, z, None, False, np.zeros(2), np.zeros(2), self._error
                     )
             if self.recorder is not None:
-                self.recorder.write("/fault", now, {"kind": "device_lost", "detail": str(err)}, True)
+                self._flush_rows()
+                self.recorder.write(
+                    "/fault", now, {"kind": "device_lost", "detail": str(err)}, True
+                )
             return self._snapshot  # type: ignore[return-value]
         assist = self.toggle(now, sd.buttons) if sd is not None else False
         c_d = sd.position if sd is not None else np.zeros(3)
@@ -176,31 +211,24 @@ class HapticLoop:
         with self._lock:
             self._snapshot = snap
         if self.recorder is not None and self.ticks % self.record_every == 0:
-            for dev, s, f in ((self.user, su, out.force_user), (self.demonstrator, sd, out.force_demonstrator)):
-                if s is None:
-                    continue
-                self.recorder.write(
-                    f"/falcon/{dev.name}",
-                    now,
-                    {
-                        "t": s.time,
-                        "position": s.position,
-                        "encoders": list(s.encoders),
-                        "buttons": s.buttons,
-                        "homed": s.homed,
-                        "fresh": s.fresh,
-                        "force": f,
-                    },
-                )
-            self.recorder.write(
-                "/haptics",
-                now,
-                {
-                    "assist": assist,
-                    "target_user": out.target_user,
-                    "target_demonstrator": out.target_demonstrator,
-                    "kp_user": out.kp_user,
-                },
+            for dev, smp, f in (
+                (self.user, su, out.force_user),
+                (self.demonstrator, sd, out.force_demonstrator),
+            ):
+                if smp is not None:
+                    self._buffer(
+                        f"/falcon/{dev.name}",
+                        now,
+                        smp.time,
+                        smp.position,
+                        list(smp.encoders),
+                        smp.buttons,
+                        smp.homed,
+                        smp.fresh,
+                        f,
+                    )
+            self._buffer(
+                "/haptics", now, now, assist, out.target_user, out.target_demonstrator, out.kp_user
             )
         self.ticks += 1
         return snap
@@ -437,7 +465,9 @@ class Runner:
         else:
             age_u = now - snap.user.time
             if age_u > cfg.device_timeout:
-                self._fault("device_lost", f"{self.haptics.user.name}: no sample for {1e3 * age_u:.0f} ms")
+                self._fault(
+                    "device_lost", f"{self.haptics.user.name}: no sample for {1e3 * age_u:.0f} ms"
+                )
             if snap.demonstrator is not None and cfg.mode == "demonstrate":
                 age_d = now - snap.demonstrator.time
                 if age_d > cfg.device_timeout:
@@ -465,11 +495,17 @@ class Runner:
             d = snap.demonstrator_command if snap is not None else np.zeros(2)
             h = bool(snap.assist) if snap is not None else False
             self.recorder.write("/user/command", now, {"user": u, "demonstrator": d, "h": h})
-            self.recorder.write("/chair/command", now, {"command": sent, "faulted": self.link.faulted})
+            self.recorder.write(
+                "/chair/command", now, {"command": sent, "faulted": self.link.faulted}
+            )
             if self.link.odometry is not None:
                 o = self.link.odometry
                 self.recorder.write("/chair/odometry", now, {"velocity": o.velocity, "t": o.time})
-        if self.link.faulted and self.recorder is not None and not getattr(self, "_fault_written", False):
+        if (
+            self.link.faulted
+            and self.recorder is not None
+            and not getattr(self, "_fault_written", False)
+        ):
             self._fault_written = True
             f = self.link.faults[0]
             self.recorder.write("/fault", f.time, {"kind": f.kind, "detail": f.detail}, flush=True)
@@ -514,7 +550,9 @@ class Runner:
                 self.haptics.tick()
             self.tick()
 
-    def run_realtime(self, duration: float, should_stop: Callable[[], bool] = lambda: False) -> None:
+    def run_realtime(
+        self, duration: float, should_stop: Callable[[], bool] = lambda: False
+    ) -> None:
         """Wall-clock time: the force loop on its own thread, the control loop here."""
         period = 1.0 / self.config.control_hz
         self.warmup()
@@ -522,11 +560,15 @@ class Runner:
         # half a control period
         switch = sys.getswitchinterval()
         sys.setswitchinterval(self.switch_interval)
+        # everything allocated so far is long-lived: keep it out of the collector's scans
+        gc.collect()
+        gc.freeze()
         self.haptics.start()
         try:
             t0 = self.clock.now()
-            # let the force loop produce a first sample
-            self.clock.sleep_until(t0 + 2.0 / self.haptics.rate_hz)
+            # wait (up to a second) for the force loop's first sample
+            while self.haptics.snapshot() is None and self.clock.now() - t0 < 1.0:
+                self.clock.sleep_until(self.clock.now() + 1.0 / self.haptics.rate_hz)
             t_next = self.clock.now()
             t_end = t_next + duration
             while not self.stopped and not should_stop() and t_next < t_end:

@@ -91,8 +91,9 @@ def demonstrator_script(duration: float, cycle: float = 12.0, press: float = 0.1
     return ScriptedHand(kf)
 
 
-def build_sim_session(cfg: SimSessionConfig, policy: str = "mean", step=None, state=None,
-                      clock: Clock | None = None) -> tuple[Runner, SimChair]:
+def build_sim_session(
+    cfg: SimSessionConfig, policy: str = "mean", step=None, state=None, clock: Clock | None = None
+) -> tuple[Runner, SimChair]:
     """Wire a simulated session; returns the runner (devices open) and the chair model."""
     if clock is None:
         clock = MonotonicClock() if cfg.realtime else ManualClock()
@@ -158,8 +159,9 @@ def build_sim_session(cfg: SimSessionConfig, policy: str = "mean", step=None, st
     return runner, chair
 
 
-def run_sim_session(cfg: SimSessionConfig, policy: str = "mean", step=None, state=None,
-                    clock: Clock | None = None) -> tuple[dict, Runner, SimChair]:
+def run_sim_session(
+    cfg: SimSessionConfig, policy: str = "mean", step=None, state=None, clock: Clock | None = None
+) -> tuple[dict, Runner, SimChair]:
     """Build, run and close a simulated session; returns (summary, runner, chair)."""
     runner, chair = build_sim_session(cfg, policy, step, state, clock)
     try:
@@ -179,3 +181,79 @@ def run_sim_session(cfg: SimSessionConfig, policy: str = "mean", step=None, stat
         "collisions": chair.collisions,
     }
     return summary, runner, chair
+
+
+def build_hardware_session(
+    step,
+    state,
+    *,
+    firmware: str,
+    laser,
+    can_interface: str = "socketcan",
+    can_channel: str = "can0",
+    user_index: int = 0,
+    demonstrator_index: int | None = 1,
+    record: str | None = None,
+    config: RunnerConfig | None = None,
+    limited: bool = False,
+    transport_factory=None,
+    bus=None,
+) -> Runner:
+    """Wire a real session: two Falcons over FTDI, the chair over any python-can interface.
+
+    Args:
+        step, state: the LAD step and its initial state.
+        firmware: path to *your* Falcon firmware file (ladjax ships none).
+        laser: ``() -> (15,)`` laser ranges [m] (e.g. fed from a ROS subscriber).
+        can_interface, can_channel: python-can interface and channel of the chair.
+        user_index, demonstrator_index: FTDI device indices (``None``: no demonstrator).
+        record: MCAP output path (threaded recorder), or ``None``.
+        config: runner configuration (mode, rates, timeouts).
+        limited: apply the impairment and the limited-control gain (paper §6.1.2).
+        transport_factory: ``(index) -> Transport`` override (tests, other links).
+        bus: an already-open python-can bus (overrides ``can_interface``/``can_channel``).
+
+    Returns:
+        A runner with the devices open; call ``run_realtime(duration)`` then ``close()``.
+
+    Raises:
+        DeviceUnavailable: a Falcon, pyftdi or the firmware file is missing.
+    """
+    import can
+
+    from ladjax.io.falcon import FtdiTransport
+
+    clock = MonotonicClock()
+    cfg = config if config is not None else RunnerConfig()
+
+    def transport(i: int):
+        return transport_factory(i) if transport_factory is not None else FtdiTransport(firmware, i)
+
+    user = FalconDevice(transport(user_index), clock=clock, name="user")
+    demo = None
+    if demonstrator_index is not None and cfg.mode == "demonstrate":
+        demo = FalconDevice(transport(demonstrator_index), clock=clock, name="demonstrator")
+    if bus is None:
+        bus = can.Bus(interface=can_interface, channel=can_channel)
+    rec = (
+        Recorder(record, {"backend": "hardware", "mode": cfg.mode}, threaded=True)
+        if record
+        else None
+    )
+    haptics = HapticLoop(
+        user,
+        demo,
+        clock,
+        controllers=PairedControllers(limited_control=limited),
+        user_map=CommandMap(right_turn_limit=0.15 if limited else None),
+        recorder=rec,
+    )
+    link = ChairLink(bus, clock)
+    runner = Runner(step, state, haptics, link, laser, clock, cfg, recorder=rec)
+    try:
+        haptics.open()
+    except Exception:
+        if rec is not None:
+            rec.close()
+        raise
+    return runner

@@ -59,13 +59,13 @@ class SimConfig:
     accel_angular: float = 2.0
     lookahead: float = 0.2
     crosstrack_gain: float = 2.0
-    heading_gain: float = 4.0
+    heading_gain: float = 8.0
     heading_stop: float = 1.0
     plan_decel: float = 0.4
     wall_gain: float = 1.2
     wall_margin: float = 0.25
     safety_gain: float = 2.0
-    safety_margin: float = 0.08
+    safety_margin: float = 0.15
     search_back: int = 6
     search_ahead: int = 18
 

@@ -29,7 +29,8 @@ HARD_TURN_DEG = 60.0
 
 ZONE_BEFORE_M = 1.0
 ZONE_AFTER_M = 1.0
-"""Default extent of a turn zone along the centreline: 1.0 m before to 1.0 m after the apex."""
+"""Extent of a hard-turn zone along the centreline: 1.0 m before to 1.0 m after the apex.
+Soft-right and left zones span their fillet arc (the turn itself)."""
 
 WALL_HEIGHT = 0.6
 """Height of every wall box [m] (the laser plane is at 0.3 m)."""
@@ -305,10 +306,14 @@ def course_mjcf(spec: CourseSpec, chair_file: str = "wheelchair.xml") -> str:
     for i, lab in enumerate(spec.labels):
         ang = math.degrees(line.turn_angle[i])
         px, py = line.points[idx[i]]
+        if zone_kind(ang) == "hard_right":
+            before, after = ZONE_BEFORE_M, ZONE_AFTER_M
+        else:  # soft and left zones span their fillet arc
+            before = after = spec.radii[i] * abs(line.turn_angle[i]) / 2
         out.append(
             f'    <site name="zone_{lab}" group="3" type="sphere" size="0.08" '
             f'pos="{_fmt(px, py, 0.02)}" material="marker" '
-            f'user="{_fmt(ang, ZONE_BEFORE_M, ZONE_AFTER_M)}"/>'
+            f'user="{_fmt(ang, before, after)}"/>'
         )
     sx, sy = line.points[0]
     h = math.degrees(line.heading[0])

@@ -59,15 +59,39 @@ def _x_at(p: tuple[float, float], q: tuple[float, float], offset: float, y: floa
     return p[0] + ox + t * dx
 
 
+def _dovetail(p_in, p_out, q_in, q_out, y_nb: float, h: float, w: float) -> list:
+    """Walls of the block hanging into a notch: its two slanted sides (to where they meet, or
+    the top wall), its bottom and, where the sides meet below the top wall, a stem up to it.
+
+    ``p_in -> p_out`` is the centreline down the notch's right side, ``q_in -> q_out`` up its
+    left side; the block lies on the driver's right of both.
+    """
+    off = 0.6 + _T
+    xr0, xr1 = _x_at(p_in, p_out, -off, y_nb), _x_at(p_in, p_out, -off, h)
+    xl0, xl1 = _x_at(q_in, q_out, -off, y_nb), _x_at(q_in, q_out, -off, h)
+    mid = w / 2
+    walls = [_wall((xl0, y_nb), (xr0, y_nb))]
+    if xr1 > mid + _T:  # the sides reach the top wall
+        walls += [_wall((xr0, y_nb), (xr1, h)), _wall((xl0, y_nb), (xl1, h))]
+        return walls
+    y_meet = y_nb + (h - y_nb) * (xr0 - mid) / (xr0 - xr1)
+    walls += [
+        _wall((xr0, y_nb), (mid, y_meet)),
+        _wall((xl0, y_nb), (mid, y_meet)),
+        _box(mid - _T, y_meet - _T, mid + _T, h),  # stem
+    ]
+    return walls
+
+
 def fig3a(
     *,
-    bottom_width: float = 1.5,
+    bottom_width: float = 1.7,
     soft_rise: float = 0.4,
-    notch_depth: float = 1.5,
-    slant_deg: float = 15.0,
+    notch_depth: float = 1.8,
+    slant_deg: float = 20.0,
     left_radius: float = 0.9,
     notch_radius: float = 0.6,
-    hard_radius: float = 0.2,
+    hard_radius: float = 0.05,
     soft_radius: float = 4.0,
 ) -> CourseSpec:
     """Fig. 3a: start/finish, a soft right bend, two hard right turns R1, R2, six lefts.
@@ -118,10 +142,8 @@ def fig3a(
         # island arms: parallel to the notch sides, on the driver's left
         _wall((_x_at(p3, p4, off, y_bar), y_bar), (_x_at(p3, p4, off, y_arm), y_arm)),
         _wall((_x_at(p5, p6, off, y_bar), y_bar), (_x_at(p5, p6, off, y_arm), y_arm)),
-        # the dovetail block: two slanted sides and its bottom, on the driver's right
-        _wall((_x_at(p3, p4, -off, y_nb), y_nb), (_x_at(p3, p4, -off, h), h)),
-        _wall((_x_at(p5, p6, -off, y_nb), y_nb), (_x_at(p5, p6, -off, h), h)),
-        _wall((_x_at(p5, p6, -off, y_nb), y_nb), (_x_at(p3, p4, -off, y_nb), y_nb)),
+        # the block hanging into the notch, on the driver's right
+        *_dovetail(p3, p4, p5, p6, y_nb, h, w),
     ]
     return CourseSpec(
         name="fig3a",
@@ -135,7 +157,95 @@ def fig3a(
     )
 
 
-SPECS = {"fig3a": fig3a}
+def fig3b(
+    *,
+    bump_height: float = 1.55,
+    bump_x: tuple[float, float] = (1.6, 4.6),
+    roof_deg: float = 15.0,
+    notch_depth: float = 1.75,
+    slant_deg: float = 20.0,
+    left_radius: float = 0.5,
+    hard_radius: float = 0.05,
+    soft_radius: float = 2.0,
+) -> CourseSpec:
+    """Fig. 3b: four hard right turns R1-R4, with a soft right bend between R3 and R4.
+
+    The Fig. 3a loop (dovetail notch from the top wall: R1, R2) plus a block rising from
+    the bottom wall with a pitched roof: the chair climbs its left side, turns right onto
+    the roof (R3), crosses the ridge with a soft right bend (S1, ``2 * roof_deg``) that must
+    not be assisted, turns right down its far side (R4) and continues along the bottom.
+    """
+    w = 6.2
+    c = 0.6
+    off = c + _T
+    x1, x2 = bump_x
+    y_bump = c + bump_height  # centreline where the roof starts
+    rise = (x2 - x1) / 2 * math.tan(math.radians(roof_deg))
+    y_ridge = y_bump + rise
+    yb = y_ridge + off - _T  # bottom of the island bar (above the ridge)
+    y_r = yb + 2 * _T + c
+    y_top = y_r + notch_depth
+    h = y_top + c
+    tan_a = math.tan(math.radians(slant_deg))
+    x_rb = w - c - off - off / math.cos(math.radians(slant_deg))
+    x_rt = x_rb - notch_depth * tan_a
+    x_lb, x_lt = w - x_rb, w - x_rt
+    vertices = (
+        (c, c),
+        (x1, c),
+        (x1, y_bump),
+        ((x1 + x2) / 2, y_ridge),
+        (x2, y_bump),
+        (x2, c),
+        (w - c, c),
+        (w - c, y_top),
+        (x_rt, y_top),
+        (x_rb, y_r),
+        (x_lb, y_r),
+        (x_lt, y_top),
+        (c, y_top),
+    )
+    r_l, r_h = left_radius, hard_radius
+    radii = (r_l, 0.45, r_h, soft_radius, r_h, 0.45, r_l, r_l, r_l, r_h, r_h, r_l, r_l)
+    labels = ("L5", "L6", "R3", "S1", "R4", "L7", "L8", "L1", "L2", "R1", "R2", "L3", "L4")
+    p8, p9, p10, p11 = vertices[8], vertices[9], vertices[10], vertices[11]
+    # drive order starts on the right side, so the notch (R1, R2) comes before the bump
+    vertices = vertices[6:] + vertices[:6]
+    radii = radii[6:] + radii[:6]
+    labels = labels[6:] + labels[:6]
+    y_bar = yb + 2 * _T
+    y_arm = y_top - off
+    y_nb = y_r + off
+    # the bump: two vertical sides and a pitched roof, on the driver's right
+    bl, br = x1 + off, x2 - off
+    yl = y_bump - off / math.cos(math.radians(roof_deg)) + (bl - x1) * math.tan(
+        math.radians(roof_deg)
+    )
+    y_peak = y_ridge - off / math.cos(math.radians(roof_deg))
+    walls = [
+        *_room(w, h),
+        _box(2 * c, yb, w - 2 * c, yb + 2 * _T),  # island bar
+        _wall((_x_at(p8, p9, off, y_bar), y_bar), (_x_at(p8, p9, off, y_arm), y_arm)),
+        _wall((_x_at(p10, p11, off, y_bar), y_bar), (_x_at(p10, p11, off, y_arm), y_arm)),
+        *_dovetail(p8, p9, p10, p11, y_nb, h, w),
+        _box(bl - 2 * _T, 0.0, bl, yl),  # bump, left side
+        _box(br, 0.0, br + 2 * _T, yl),  # bump, right side
+        _wall((bl - _T, yl), ((x1 + x2) / 2, y_peak)),  # roof
+        _wall(((x1 + x2) / 2, y_peak), (br + _T, yl)),
+    ]
+    return CourseSpec(
+        name="fig3b",
+        description="Paper Fig. 3b: hard right turns R1-R4, a soft right bend between R3 and R4",
+        vertices=vertices,
+        radii=radii,
+        labels=labels,
+        walls=tuple(walls),
+        start_fraction=0.2,
+        extent=(0.0, 0.0, w, h),
+    )
+
+
+SPECS = {"fig3a": fig3a, "fig3b": fig3b}
 """Course name -> spec factory."""
 
 

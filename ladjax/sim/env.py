@@ -226,7 +226,7 @@ class WheelchairEnv:
 
         dist = jax.vmap(one)(pnt, vec)
         rmax = wheelchair.LASER_MAX_RANGE
-        return jnp.where(dist < 0, rmax, jnp.minimum(dist, rmax))
+        return jnp.where(dist < 0, rmax, jnp.minimum(dist, rmax)).astype(jnp.float32)
 
     # ------------------------------------------------------------------ reset / step
 
@@ -303,7 +303,8 @@ class WheelchairEnv:
         pose = self.pose(state)
         laser = self.laser(state.data, pose)
         desired = drv.driver_command(self, state.index, pose, state.velocity, laser, params)
-        user = drv.impair(desired, params.clamp, params.impaired)
+        desired = desired.astype(jnp.float32)
+        user = drv.impair(desired, params.clamp, params.impaired).astype(jnp.float32)
         obs = Observation(
             user=UserState(velocity=state.velocity, command=user),
             environment=EnvironmentState(laser=laser),
@@ -320,7 +321,8 @@ class WheelchairEnv:
         armed = in_zone & (state.zone_armed | (user[1] < -drv.RIGHT_TURN_NOTICE))
         demo_h = jnp.any(armed & hard & (state.zone_time >= onset - 1e-6))
         k_noise = jax.random.fold_in(jax.random.split(params.key)[1], state.step)
-        demo_a = desired + params.noise * jax.random.normal(k_noise, (2,), desired.dtype)
+        noise = jax.random.normal(k_noise, (2,), jnp.float32)
+        demo_a = (desired + params.noise * noise).astype(jnp.float32)
         demo_on = demo_h & params.demonstrator
         cmd = jnp.where(demo_on, demo_a, user)
         h = demo_on
@@ -328,11 +330,11 @@ class WheelchairEnv:
         if assist is not None:
             assist_state, flag, acmd = assist(assist_state, obs)
             flag = jnp.asarray(flag, bool).reshape(())
-            acmd = jnp.asarray(acmd, cmd.dtype).reshape(2)
+            acmd = jnp.asarray(acmd, jnp.float32).reshape(2)
             cmd = jnp.where(flag, acmd, cmd)
             a = jnp.where(flag, acmd, a)
             h = h | flag
-        executed = drv.safety(self, cmd, laser)
+        executed = drv.safety(self, cmd, laser).astype(jnp.float32)
         # -- physics
         a_lin = cfg.accel_linear * cfg.timestep
         a_ang = cfg.accel_angular * cfg.timestep
@@ -402,3 +404,18 @@ class WheelchairEnv:
             in_collision=collide,
         )
         return new_state, assist_state, record
+
+
+_ENVS: dict[tuple[SimConfig, tuple], WheelchairEnv] = {}
+
+
+def cached_env(config: SimConfig | None = None, **overrides) -> WheelchairEnv:
+    """Like :meth:`WheelchairEnv.make`, but returns the same object for the same config, so
+    jitted rollouts (keyed by the environment's identity) compile once per process."""
+    config = config or SimConfig()
+    if overrides:
+        config = dataclasses.replace(config, **overrides)
+    key = (config, ())
+    if key not in _ENVS:
+        _ENVS[key] = WheelchairEnv.make(config)
+    return _ENVS[key]

@@ -10,7 +10,7 @@ from __future__ import annotations
 import functools
 from dataclasses import asdict, dataclass, field
 from importlib import resources
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 ESTOP_REASONS = {
     "none": 0,
@@ -133,7 +133,12 @@ def _layouts() -> tuple[dict[str, _Layout], dict[int, _Layout]]:
             )
         prefix = _PREFIX[msg.name]
         lay = _Layout(
-            msg.name, msg.frame_id, msg.length, tuple(sigs), f"{prefix}_Counter", f"{prefix}_Checksum"
+            msg.name,
+            msg.frame_id,
+            msg.length,
+            tuple(sigs),
+            f"{prefix}_Counter",
+            f"{prefix}_Checksum",
         )
         by_name[msg.name] = lay
         by_id[msg.frame_id] = lay

@@ -21,7 +21,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ladjax.io.can.codec import ESTOP_REASONS, NODE_STATES, Decoded, RxFilter, encode
+from ladjax.io.can.codec import ESTOP_REASONS, NODE_STATES, Decoded, RxFilter, _layouts, encode
 from ladjax.io.clock import Clock
 
 
@@ -93,6 +93,7 @@ class ChairLink:
 
     def __post_init__(self) -> None:
         self.rx = RxFilter(max_age=self.max_rx_age)
+        _layouts()  # parse the DBC now, not inside the first control tick
 
     @property
     def faulted(self) -> bool:

@@ -48,7 +48,9 @@ class Room:
                 ty0, ty1 = (y0 - y) / dy, (y1 - y) / dy
                 if inside:  # the walls around us: the first exit distance
                     t = np.fmin(np.where(tx0 > 0, tx0, np.inf), np.where(tx1 > 0, tx1, np.inf))
-                    t = np.fmin(t, np.fmin(np.where(ty0 > 0, ty0, np.inf), np.where(ty1 > 0, ty1, np.inf)))
+                    t = np.fmin(
+                        t, np.fmin(np.where(ty0 > 0, ty0, np.inf), np.where(ty1 > 0, ty1, np.inf))
+                    )
                 else:  # slab test for an obstacle
                     tmin = np.fmax(np.fmin(tx0, tx1), np.fmin(ty0, ty1))
                     tmax = np.fmin(np.fmax(tx0, tx1), np.fmax(ty0, ty1))
@@ -139,7 +141,11 @@ class SimChair:
         dt = 0.0 if self._t is None else max(now - self._t, 0.0)
         self._t = now
         if dt > 0:
-            dv = np.clip(target - self.velocity, -np.multiply(self.max_accel, dt), np.multiply(self.max_accel, dt))
+            dv = np.clip(
+                target - self.velocity,
+                -np.multiply(self.max_accel, dt),
+                np.multiply(self.max_accel, dt),
+            )
             self.velocity = self.velocity + dv
             v, w = self.velocity
             th = self.pose[2] + w * dt
@@ -166,5 +172,7 @@ class SimChair:
             )
         if now - self._t_chb >= self.heartbeat_period:
             self._t_chb = now
-            state = NODE_STATES["stopped"] if (self.estop or self.watchdog_stop) else NODE_STATES["ok"]
+            state = (
+                NODE_STATES["stopped"] if (self.estop or self.watchdog_stop) else NODE_STATES["ok"]
+            )
             self._send("ChairHeartbeat", {"ChairHB_State": state})

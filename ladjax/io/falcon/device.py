@@ -210,7 +210,7 @@ class FalconDevice:
             (float(p[0]), float(p[1]), float(p[2])),
             (float(force[0]), float(force[1]), float(force[2])),
         )
-        cmd = tuple(int(round(c)) for c in cmd_f)
+        cmd = tuple(round(c) for c in cmd_f)
         self.last_command = np.array(cmd)
         self.last_scale = scale
         frame = encode_host_frame(cmd, self.leds, self._homing_mode)

@@ -52,6 +52,8 @@ class FastKinematics:
         self._a, self._b, self._cz = g.upper_arm, g.lower_arm, g.centre_z
         self.offset = angle_offset(g)
         self._cpr = g.counts_per_radian
+        self._memo_key: Vec | None = None
+        self._memo: tuple[Vec, Mat | None] | None = None
 
     def ik(self, p: Vec) -> Vec | None:
         """Arm angles [rad] for grip position ``p`` [m]; ``None`` if unreachable."""
@@ -59,7 +61,20 @@ class FastKinematics:
         return None if out is None else out[0]
 
     def ik_jacobian(self, p: Vec, jacobian: bool = True) -> tuple[Vec, Mat | None] | None:
-        """``(theta, dtheta/dp)`` at ``p``; ``None`` outside the reachable set."""
+        """``(theta, dtheta/dp)`` at ``p``; ``None`` outside the reachable set.
+
+        The last result with the Jacobian is memoised: the device loop asks for the same
+        point twice in a row (forward kinematics ends where the next force map starts).
+        """
+        key = (p[0], p[1], p[2])
+        if jacobian and key == self._memo_key:
+            return self._memo
+        out = self._ik_jacobian(key, jacobian)
+        if jacobian:
+            self._memo_key, self._memo = key, out
+        return out
+
+    def _ik_jacobian(self, p: Vec, jacobian: bool) -> tuple[Vec, Mat | None] | None:
         x, y, z = p
         za = z + self._cz
         a, b = self._a, self._b
@@ -89,7 +104,7 @@ class FastKinematics:
 
     def angles_to_counts(self, theta: Vec) -> tuple[int, int, int]:
         off, cpr = self.offset, self._cpr
-        return tuple(int(round((t - off) * cpr)) for t in theta)  # type: ignore[return-value]
+        return tuple(round((t - off) * cpr) for t in theta)  # type: ignore[return-value]
 
     def fk(
         self, theta: Vec, p0: Vec = (0.0, 0.0, 0.0), iterations: int = 12, tol: float = 1e-10

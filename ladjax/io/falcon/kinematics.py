@@ -75,7 +75,9 @@ def inverse_kinematics(g: FalconGeometry, p: Float[Array, "... 3"]) -> Float[Arr
     NaN.
     """
     p = jnp.asarray(p)
-    phi = _azimuths(g)
+    if not jnp.issubdtype(p.dtype, jnp.floating):
+        p = p.astype(jnp.result_type(float))
+    phi = _azimuths(g).astype(p.dtype)  # keep the caller's precision (float32 stays float32)
     c, s = jnp.cos(phi), jnp.sin(phi)
     x, y, z = p[..., 0:1], p[..., 1:2], p[..., 2:3] + g.centre_z
     # the grip point in each arm's frame (rotate by -phi_i), moved to its joint
@@ -150,7 +152,7 @@ def forward_kinematics(
     def body(_, q):
         r = inverse_kinematics(g, q) - theta
         dq = jnp.linalg.solve(ik_jacobian(g, q), r)
-        # a step that leaves the reachable set (NaN) is halved back towards the last point
+        # a step from outside the reachable set (NaN) is dropped; the iterate stays put
         dq = jnp.where(jnp.all(jnp.isfinite(dq)), dq, 0.0)
         return q - dq
 
@@ -199,7 +201,8 @@ def torque_to_force(
 
 
 class Kinematics:
-    """Jitted kinematics for one geometry (what the device backends call at 1 kHz)."""
+    """Jitted kinematics for one geometry (batch and offline use; the 1 kHz device loop uses
+    the scalar :class:`~ladjax.io.falcon.fast.FastKinematics`, which computes the same maps)."""
 
     def __init__(self, geometry: FalconGeometry = DEFAULT_GEOMETRY) -> None:
         self.geometry = g = geometry

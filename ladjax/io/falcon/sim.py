@@ -10,6 +10,7 @@ frames, and a device that vanishes.
 
 from __future__ import annotations
 
+import bisect
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -56,15 +57,23 @@ class ScriptedHand:
         self.buttons = [int(k[2]) for k in keyframes]
         self.stiffnesses = [float(k[3]) if len(k) > 3 else float(stiffness) for k in keyframes]
         self.t0: float | None = None
+        self._tl = self.t.tolist()
+        self._xl = [tuple(x) for x in self.targets.tolist()]
 
     def __call__(self, t: float) -> HandInput:
         if self.t0 is None:
             self.t0 = t
         s = t - self.t0
-        target = np.array([np.interp(s, self.t, self.targets[:, i]) for i in range(3)])
-        i = int(np.searchsorted(self.t, s, side="right")) - 1
-        i = max(i, 0)
-        return HandInput(target, self.buttons[i], self.stiffnesses[i])
+        # plain floats and bisect: this runs once per device tick (1 kHz)
+        i = max(bisect.bisect_right(self._tl, s) - 1, 0)
+        if i + 1 < len(self._tl) and s > self._tl[i]:
+            t0, t1 = self._tl[i], self._tl[i + 1]
+            w = (s - t0) / (t1 - t0) if t1 > t0 else 1.0
+            a, b = self._xl[i], self._xl[i + 1]
+            target = (a[0] + w * (b[0] - a[0]), a[1] + w * (b[1] - a[1]), a[2] + w * (b[2] - a[2]))
+        else:
+            target = self._xl[i]
+        return HandInput(np.array(target), self.buttons[i], self.stiffnesses[i])
 
 
 def resting_hand(t: float) -> HandInput:
@@ -204,7 +213,9 @@ class SimFirmware:
         hand = self.hand(now)
         self.last_commands = frame.commands
         self._integrate(frame.commands, hand, dt)
-        th = self._kin.ik(tuple(self.position.tolist()))
+        # with the Jacobian, so that the next tick's force map at this point is memoised
+        out = self._kin.ik_jacobian(tuple(self.position.tolist()))
+        th = None if out is None else out[0]
         counts = self._kin.angles_to_counts(th) if th is not None else (0, 0, 0)
         c = [min(max(k, -0x8000), 0x7FFF) for k in counts]
         reply = encode_device_frame(c, hand.buttons & 0xF, self.homed)

@@ -1,0 +1,181 @@
+"""ladjax.data: observation validation, window buffer, demonstrations and their files."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ladjax import data
+from ladjax.data import Label, Observation, UserState
+
+
+def _obs(t=None, seed=0):
+    r = np.random.default_rng(seed)
+    lead = () if t is None else (t,)
+    return data.observation(
+        velocity=r.normal(size=(*lead, 2)),
+        command=r.normal(size=(*lead, 2)),
+        laser=r.uniform(0.1, 5.0, size=(*lead, 15)),
+    )
+
+
+def test_features_order_and_dim():
+    obs = _obs()
+    f = data.features(obs)
+    assert f.shape == (19,) and data.feature_dim() == 19
+    np.testing.assert_array_equal(f[:2], obs.user.velocity)
+    np.testing.assert_array_equal(f[2:4], obs.user.command)
+    np.testing.assert_array_equal(f[4:], obs.environment.laser)
+    assert data.feature_names()[3] == "u_theta"
+    with_a = obs._replace(assistant=data.AssistantState(command=jnp.ones(2)))
+    assert data.features(with_a).shape == (21,)
+
+
+@pytest.mark.parametrize(
+    "field, bad, message",
+    [
+        ("velocity", np.zeros(3), "observation.user.velocity: expected shape (..., 2)"),
+        ("command", np.zeros((4, 1)), "observation.user.command: expected shape (2,)"),
+        ("laser", np.zeros(14), "observation.environment.laser: expected shape (15,) laser ranges [m]"),
+    ],
+)
+def test_observation_bad_shapes_name_the_field(field, bad, message):
+    kwargs = dict(velocity=np.zeros(2), command=np.zeros(2), laser=np.ones(15))
+    kwargs[field] = bad
+    with pytest.raises(ValueError) as err:
+        data.observation(**kwargs)
+    assert message in str(err.value)
+
+
+def test_observation_missing_and_wrong_types():
+    with pytest.raises(ValueError, match="observation.user.command: missing"):
+        data.validate_observation(
+            Observation(UserState(jnp.zeros(2), None), data.EnvironmentState(jnp.ones(15)))
+        )
+    with pytest.raises(TypeError, match="observation: expected ladjax.data.Observation"):
+        data.validate_observation({"user": None})
+    with pytest.raises(TypeError, match="observation.user.velocity: expected a real floating"):
+        data.observation(velocity=np.array(["a", "b"]), command=np.zeros(2), laser=np.ones(15))
+    with pytest.raises(ValueError, match=r"observation.user.velocity: expected shape \(2, 2\)"):
+        data.validate_observation(_obs(3), batch_shape=(2,))
+
+
+def test_label_validation():
+    data.validate_label(Label(h=jnp.array(True), a=jnp.zeros(2)))
+    with pytest.raises(ValueError, match="label.a"):
+        data.validate_label(Label(h=jnp.array(True), a=jnp.zeros(3)))
+    with pytest.raises(ValueError, match="label.h"):
+        data.validate_label(Label(h=jnp.zeros(2), a=jnp.zeros(2)))
+
+
+def test_window_padding_ready_and_order():
+    tau, d = 4, 3
+    state = data.window_init(tau, d, jnp.float64)
+    push = jax.jit(data.window_push)
+    u = np.arange(6 * d, dtype=float).reshape(6, d)
+    state, out = push(state, u[0])
+    # Before tau inputs exist the older rows repeat the first input, and ready is false.
+    np.testing.assert_array_equal(out.window, np.broadcast_to(u[0], (tau, d)))
+    assert not out.ready and out.valid
+    for t in range(1, 6):
+        state, out = push(state, u[t])
+        assert bool(out.ready) == (t + 1 >= tau)
+    np.testing.assert_array_equal(out.window, u[2:6])  # oldest row first
+    assert push._cache_size() == 1
+
+
+def test_window_holds_last_value_on_nonfinite_input():
+    state = data.window_init(3, 2, jnp.float64)
+    state, _ = data.window_push(state, jnp.array([jnp.nan, 1.0]))  # nothing to hold yet
+    assert int(state.count) == 0 and int(state.n_invalid) == 1
+    state, _ = data.window_push(state, jnp.array([1.0, 2.0]))
+    state, out = data.window_push(state, jnp.array([jnp.inf, 0.0]))
+    assert not out.valid and int(state.n_invalid) == 2
+    np.testing.assert_array_equal(out.window[-1], [1.0, 2.0])
+    assert np.isfinite(out.window).all()
+
+
+def test_windows_of_matches_pushes():
+    u = np.random.default_rng(0).normal(size=(7, 2))
+    w, ready = data.windows_of(jnp.asarray(u), 3)
+    state = data.window_init(3, 2, jnp.float64)
+    for t in range(7):
+        state, out = data.window_push(state, u[t])
+        np.testing.assert_array_equal(w[t], out.window)
+        assert bool(ready[t]) == bool(out.ready)
+    with pytest.raises(ValueError, match="u: expected shape"):
+        data.window_push(state, jnp.zeros(3))
+
+
+def _demo(t, seed=0):
+    obs = _obs(t, seed)
+    r = np.random.default_rng(seed + 1)
+    label = Label(h=r.uniform(size=t) > 0.5, a=r.normal(size=(t, 2)))
+    return data.demonstration(obs, label, metadata={"course": "fig3a", "seed": seed})
+
+
+def test_demonstration_stack_pads_and_masks():
+    a, b = _demo(5, 0), _demo(8, 1)
+    s = data.stack_demonstrations([a, b])
+    assert s.batch_shape == (2,) and s.n_steps == 8
+    np.testing.assert_array_equal(s.mask[0], [True] * 5 + [False] * 3)
+    # padded steps repeat the last real step and are never labelled "assist"
+    np.testing.assert_array_equal(s.observation.user.velocity[0, 5:], np.repeat(a.observation.user.velocity[4:5], 3, 0))
+    assert not np.asarray(s.label.h[0, 5:]).any()
+    assert s.meta["course"] == "fig3a" and "seed" not in s.meta
+    assert s.meta["n_steps_each"] == (5, 8)
+    assert s.inputs().shape == (2, 8, 19)
+    first = s[0]
+    assert first.batch_shape == () and first.n_steps == 8
+    # a Demonstration is a pytree: it goes through jit unchanged
+    out = jax.jit(lambda d: d)(s)
+    assert out.meta == s.meta
+
+
+def test_demonstration_save_load_round_trip(tmp_path):
+    s = data.stack_demonstrations([_demo(5, 0), _demo(8, 1)])
+    path = tmp_path / "demo.npz"
+    data.save_demonstrations(path, s)
+    back = data.load_demonstrations(path)
+    assert back.meta == s.meta
+    for x, y in zip(jax.tree_util.tree_leaves(back), jax.tree_util.tree_leaves(s), strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_demonstration_truncated_or_foreign_file(tmp_path):
+    s = _demo(6)
+    path = tmp_path / "demo.npz"
+    data.save_demonstrations(path, s)
+    raw = path.read_bytes()
+    (tmp_path / "cut.npz").write_bytes(raw[: len(raw) // 2])
+    with pytest.raises(ValueError, match="truncated or foreign"):
+        data.load_demonstrations(tmp_path / "cut.npz")
+    np.savez(tmp_path / "other.npz", x=np.zeros(3))
+    with pytest.raises(ValueError, match="not a ladjax demonstration"):
+        data.load_demonstrations(tmp_path / "other.npz")
+    with pytest.raises(FileNotFoundError):
+        data.load_demonstrations(tmp_path / "missing.npz")
+
+
+def test_demonstration_rejects_mismatched_shapes():
+    obs = _obs(5)
+    with pytest.raises(ValueError, match="label.a"):
+        data.demonstration(obs, Label(h=np.zeros(5, bool), a=np.zeros((4, 2))))
+    with pytest.raises(ValueError, match="mask"):
+        data.demonstration(obs, Label(h=np.zeros(5, bool), a=np.zeros((5, 2))), mask=np.ones(4, bool))
+    with pytest.raises(TypeError, match="metadata"):
+        data.demonstration(obs, Label(h=np.zeros(5, bool), a=np.zeros((5, 2))), metadata={"x": {}})
+    assert dataclasses.is_dataclass(_demo(3))
+
+
+def test_mackey_glass_is_chaotic_attractor():
+    s = data.mackey_glass(2000)
+    assert s.shape == (2000,) and np.isfinite(s).all()
+    assert 0.2 < s.min() < 0.6 and 1.1 < s.max() < 1.5
+    np.testing.assert_array_equal(s, data.mackey_glass(2000))  # deterministic
+    noisy = data.mackey_glass(2000, noise_std=0.1, seed=3)
+    assert 0.08 < np.std(noisy - s) < 0.12
+    u, y = data.delay_embedding(s)
+    np.testing.assert_array_equal(u[1:, 0], y[:-1, 0])

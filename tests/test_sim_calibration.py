@@ -1,0 +1,50 @@
+"""Calibration on the Fig. 3a course (paper §5): lap times over 20 randomised laps each."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco")
+
+from ladjax.sim import batched_rollout, cached_env, lap_times, randomized_params  # noqa: E402
+from ladjax.sim import driver as drv  # noqa: E402
+
+PAPER = {"baseline": 44.0, "impaired": 61.6, "demonstrator": 46.1}
+N_LAPS = 20
+
+
+@pytest.fixture(scope="module")
+def runs():
+    env = cached_env(course="fig3a")
+    out = {}
+    for i, cond in enumerate(PAPER):
+        res = batched_rollout(env, randomized_params(100 + i, N_LAPS, cond), 800)
+        out[cond] = res
+    return env, out
+
+
+@pytest.mark.parametrize("cond", list(PAPER))
+def test_lap_time_within_10_percent_of_the_paper(runs, cond):
+    _, out = runs
+    lt = np.asarray(lap_times(out[cond].final))[:, 0]
+    assert np.isfinite(lt).all(), "every episode completes its lap"
+    assert abs(lt.mean() - PAPER[cond]) <= 0.10 * PAPER[cond], lt.mean()
+    assert int(np.asarray(out[cond].final.collisions).sum()) == 0
+    assert (np.asarray(out[cond].final.checkpoints) >= 4).all()
+
+
+def test_demonstrator_speedup_and_zones(runs):
+    env, out = runs
+    mean = {c: float(np.asarray(lap_times(r.final))[:, 0].mean()) for c, r in out.items()}
+    assert mean["impaired"] / mean["demonstrator"] >= 1.30
+    assert mean["baseline"] < mean["demonstrator"] < mean["impaired"]
+    res = out["demonstrator"]
+    h = np.asarray(res.records.label.h)
+    import jax
+
+    inside, _ = jax.vmap(jax.vmap(lambda p: drv.zones(env, p)))(res.records.progress)
+    in_hard = np.asarray(inside)[..., env.course.hard].any(-1)
+    assert h.any() and not np.any(h & ~in_hard)
+    for cond in ("baseline", "impaired"):
+        assert not np.asarray(out[cond].records.label.h).any()
