@@ -61,9 +61,7 @@ def bench_c(env, n_steps: int) -> dict:
     line = env.course.line
     d.qpos[:3] = (*line.points[0], line.heading[0])
     mujoco.mj_forward(m, d)
-    sites = [
-        mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"laser_{j:02d}") for j in range(15)
-    ]
+    sites = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"laser_{j:02d}") for j in range(15)]
     group = np.array([1, 0, 0, 0, 0, 0], np.uint8)
     gid = np.zeros(1, np.int32)
     n_sub = env.config.n_substeps
@@ -71,8 +69,14 @@ def bench_c(env, n_steps: int) -> dict:
     for _ in range(n_steps):
         for s in sites:
             mujoco.mj_ray(
-                m, d, d.site_xpos[s], d.site_xmat[s].reshape(3, 3)[:, 2].copy(), group, 1,
-                env.chair_body, gid,
+                m,
+                d,
+                d.site_xpos[s],
+                d.site_xmat[s].reshape(3, 3)[:, 2].copy(),
+                group,
+                1,
+                env.chair_body,
+                gid,
             )
         th = d.qpos[2]
         d.qvel[:] = (0.3 * np.cos(th), 0.3 * np.sin(th), 0.1)
@@ -128,7 +132,8 @@ def main() -> None:
         result["mjx"].append(r)
         print(
             f"B={b:6d}: {r['control_steps_per_s']:.3e} control steps/s "
-            f"({r['physics_steps_per_s']:.3e} physics steps/s), first call {r['first_call_s']:.1f} s",
+            f"({r['physics_steps_per_s']:.3e} physics steps/s), "
+            f"first call {r['first_call_s']:.1f} s",
             flush=True,
         )
     if not args.no_c:

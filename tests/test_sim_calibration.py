@@ -7,8 +7,8 @@ import pytest
 
 pytest.importorskip("mujoco")
 
-from ladjax.sim import batched_rollout, cached_env, lap_times, randomized_params  # noqa: E402
-from ladjax.sim import driver as drv  # noqa: E402
+from ladjax.sim import batched_rollout, cached_env, lap_times, randomized_params
+from ladjax.sim import driver as drv
 
 PAPER = {"baseline": 44.0, "impaired": 61.6, "demonstrator": 46.1}
 N_LAPS = 20

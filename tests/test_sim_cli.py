@@ -8,10 +8,10 @@ import pytest
 
 pytest.importorskip("mujoco")
 
-from click.testing import CliRunner  # noqa: E402
+from click.testing import CliRunner
 
-from ladjax.cli import main  # noqa: E402
-from ladjax.sim import load_rollout  # noqa: E402
+from ladjax.cli import main
+from ladjax.sim import load_rollout
 
 
 def test_simulate_command_writes_demonstrations(tmp_path):

@@ -10,6 +10,8 @@ import pytest
 
 mujoco = pytest.importorskip("mujoco")
 
+import importlib  # noqa: E402
+
 from ladjax.data.types import N_LASER, Observation  # noqa: E402
 from ladjax.sim import (  # noqa: E402
     batched_rollout,
@@ -22,7 +24,6 @@ from ladjax.sim import (  # noqa: E402
     to_demonstration,
 )
 from ladjax.sim import driver as drv  # noqa: E402
-import importlib  # noqa: E402
 
 rollout_mod = importlib.import_module("ladjax.sim.rollout")
 from ladjax.sim.wheelchair import LASER_MAX_RANGE  # noqa: E402
@@ -159,7 +160,7 @@ def test_reset_step_and_rollout_compile_once(env):
     for cond, seed in (("baseline", 0), ("impaired", 1), ("demonstrator", 2)):
         st = reset(episode_params(cond, seed=seed, v_max=0.6 + 0.01 * seed, start_offset=0.1))
         for _ in range(2):
-            st, _, rec = step(st)
+            st, _, _rec = step(st)
     assert reset._cache_size() == 1
     assert step._cache_size() == 1
     before = rollout_mod._batched._cache_size()
@@ -191,7 +192,9 @@ def test_assist_hook_drives_assistance(env):
     np.testing.assert_array_equal(np.asarray(res.assist_state), h.sum(-1))
     np.testing.assert_allclose(ex[h][:, 1], -0.5)
     assert (ex[h][:, 0] <= 0.2 + 1e-6).all()
-    np.testing.assert_allclose(np.asarray(res.records.label.a)[h], np.tile([0.2, -0.5], (h.sum(), 1)))
+    np.testing.assert_allclose(
+        np.asarray(res.records.label.a)[h], np.tile([0.2, -0.5], (h.sum(), 1))
+    )
 
 
 def test_collision_detection(env):

@@ -22,12 +22,28 @@ import click
 )
 @click.option("--laps", default=1, show_default=True, type=click.IntRange(1, 3))
 @click.option(
-    "--seconds", default=None, type=click.FloatRange(min=1.0), help="Horizon [s] (default: enough for the laps)."
+    "--seconds",
+    default=None,
+    type=click.FloatRange(min=1.0),
+    help="Horizon [s] (default: enough for the laps).",
 )
-@click.option("--batch", default=64, show_default=True, type=click.IntRange(min=1), help="Episodes per compiled batch.")
+@click.option(
+    "--batch",
+    default=64,
+    show_default=True,
+    type=click.IntRange(min=1),
+    help="Episodes per compiled batch.",
+)
 @click.option("--seed", default=0, show_default=True, type=int)
-@click.option("--output", "-o", default="out/simulate", show_default=True, type=click.Path(file_okay=False))
-@click.option("--plot/--no-plot", default=True, show_default=True, help="Write a top-down PNG (needs matplotlib).")
+@click.option(
+    "--output", "-o", default="out/simulate", show_default=True, type=click.Path(file_okay=False)
+)
+@click.option(
+    "--plot/--no-plot",
+    default=True,
+    show_default=True,
+    help="Write a top-down PNG (needs matplotlib).",
+)
 def command(course, episodes, condition, laps, seconds, batch, seed, output, plot):
     """Simulate EPISODES demonstrations of the wheelchair driver under CONDITION."""
     import jax
@@ -52,7 +68,7 @@ def command(course, episodes, condition, laps, seconds, batch, seed, output, plo
         raise click.ClickException(str(err)) from err
     if seconds is None:  # generous: the impaired lap is ~1.4 times the baseline's
         seconds = laps * (4.5 * env.course.line.length) + 10.0
-    n_steps = int(math.ceil(seconds / env.config.control_dt))
+    n_steps = math.ceil(seconds / env.config.control_dt)
     b = min(batch, episodes)
     keys = jax.random.split(jax.random.key(seed), math.ceil(episodes / b))
     demos, laps_all, collisions, poses, helps, masks = [], [], [], [], [], []
@@ -104,6 +120,8 @@ def command(course, episodes, condition, laps, seconds, batch, seed, output, plo
             )
             summary["picture"] = str(png)
         except ImportError:
-            click.echo("matplotlib not installed: no picture (pip install 'ladjax[plot]')", err=True)
+            click.echo(
+                "matplotlib not installed: no picture (pip install 'ladjax[plot]')", err=True
+            )
     (out / f"{env.course.name}_{condition}.json").write_text(json.dumps(summary, indent=2))
     click.echo(json.dumps(summary, indent=2))

@@ -30,7 +30,7 @@ class MonotonicClock:
     Linux host often overshoots by a millisecond or more.
     """
 
-    def __init__(self, spin_s: float = 2e-4) -> None:
+    def __init__(self, spin_s: float = 0.0) -> None:
         self.spin_s = float(spin_s)
 
     def now(self) -> float:

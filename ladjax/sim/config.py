@@ -128,7 +128,7 @@ class EpisodeParams(NamedTuple):
     demonstrator: Bool[Array, ""]
     onset_low: Float[Array, ""]
     onset_high: Float[Array, ""]
-    noise: Float[Array, "2"]
+    noise: Float[Array, 2]
     start_offset: Float[Array, ""]
     n_laps: Array
     key: Key[Array, ""]

@@ -163,7 +163,9 @@ def centreline(
     r = np.asarray(radii, float)
     n = len(v)
     if v.shape != (n, 2) or r.shape != (n,):
-        raise ValueError(f"vertices, radii: expected shapes (n, 2) and (n,), got {v.shape}, {r.shape}")
+        raise ValueError(
+            f"vertices, radii: expected shapes (n, 2) and (n,), got {v.shape}, {r.shape}"
+        )
     if np.any(r <= 0):
         raise ValueError(f"radii: must be > 0 [m], got {r}")
     d = np.roll(v, -1, axis=0) - v  # segment i: v[i] -> v[i+1]
@@ -203,7 +205,7 @@ def centreline(
 
     starts = np.concatenate([[0.0], np.cumsum([p.length for p in pieces])])
     length = float(starts[-1])
-    n_samples = max(int(math.ceil(length / spacing)), 8)
+    n_samples = max(math.ceil(length / spacing), 8)
     s = np.arange(n_samples) * (length / n_samples)
     points = np.zeros((n_samples, 2))
     heading = np.zeros(n_samples)
@@ -297,7 +299,9 @@ def course_mjcf(spec: CourseSpec, chair_file: str = "wheelchair.xml") -> str:
             f'size="{_fmt(hx, hy, WALL_HEIGHT / 2)}" pos="{_fmt(wx, wy, WALL_HEIGHT / 2)}" '
             f'euler="0 0 {yaw:.6g}"/>'
         )
-    for i, ((vx, vy), r, lab) in enumerate(zip(spec.vertices, spec.radii, spec.labels, strict=True)):
+    for i, ((vx, vy), r, lab) in enumerate(
+        zip(spec.vertices, spec.radii, spec.labels, strict=True)
+    ):
         out.append(
             f'    <site name="wp_{i:02d}_{lab}" group="4" size="0.03" pos="{_fmt(vx, vy, 0.01)}" '
             f'rgba="0 0 0 0" user="{_fmt(r, 0, 0)}"/>'

@@ -38,7 +38,9 @@ def _room(w: float, h: float) -> list[tuple[float, float, float, float, float]]:
     ]
 
 
-def _wall(a: tuple[float, float], b: tuple[float, float]) -> tuple[float, float, float, float, float]:
+def _wall(
+    a: tuple[float, float], b: tuple[float, float]
+) -> tuple[float, float, float, float, float]:
     """A thin wall box along the segment ``a -> b`` [m]."""
     dx, dy = b[0] - a[0], b[1] - a[1]
     return (
@@ -218,8 +220,10 @@ def fig3b(
     y_nb = y_r + off
     # the bump: two vertical sides and a pitched roof, on the driver's right
     bl, br = x1 + off, x2 - off
-    yl = y_bump - off / math.cos(math.radians(roof_deg)) + (bl - x1) * math.tan(
-        math.radians(roof_deg)
+    yl = (
+        y_bump
+        - off / math.cos(math.radians(roof_deg))
+        + (bl - x1) * math.tan(math.radians(roof_deg))
     )
     y_peak = y_ridge - off / math.cos(math.radians(roof_deg))
     walls = [

@@ -56,7 +56,7 @@ def _wrap(a):
 
 
 def localise(
-    env: WheelchairEnv, points: Float[Array, "N 2"], xy: Float[Array, "2"], index: Int[Array, ""]
+    env: WheelchairEnv, points: Float[Array, "N 2"], xy: Float[Array, 2], index: Int[Array, ""]
 ) -> Int[Array, ""]:
     """Nearest centreline sample to ``xy`` within ``[index - back, index + ahead]``."""
     cfg = env.config
@@ -66,7 +66,7 @@ def localise(
     return win[jnp.argmin(d2)].astype(jnp.int32)
 
 
-def clear_ahead(laser: Float[Array, "15"], half_width: float) -> Float[Array, ""]:
+def clear_ahead(laser: Float[Array, 15], half_width: float) -> Float[Array, ""]:
     """Free distance ahead of the laser [m] inside a swept band of ``half_width`` [m]."""
     ang = jnp.deg2rad(jnp.asarray(wheelchair.laser_angles_deg(), laser.dtype))
     fwd = laser * jnp.cos(ang)
@@ -78,11 +78,11 @@ def clear_ahead(laser: Float[Array, "15"], half_width: float) -> Float[Array, ""
 def driver_command(
     env: WheelchairEnv,
     index: Int[Array, ""],
-    pose: Float[Array, "3"],
-    velocity: Float[Array, "2"],
-    laser: Float[Array, "15"],
+    pose: Float[Array, 3],
+    velocity: Float[Array, 2],
+    laser: Float[Array, 15],
     params: EpisodeParams,
-) -> Float[Array, "2"]:
+) -> Float[Array, 2]:
     """The driver's desired ``(u_x [m/s], u_theta [rad/s])`` before any impairment."""
     del velocity  # the driver plans on the path, not on its measured velocity
     cfg, line = env.config, env.course.line
@@ -91,7 +91,7 @@ def driver_command(
     pts = jnp.asarray(line.points, jnp.float32)
     kappa = jnp.abs(jnp.asarray(line.curvature, jnp.float32))
     head = jnp.asarray(line.heading, jnp.float32)
-    la = max(int(round(cfg.lookahead / ds)), 0)
+    la = max(round(cfg.lookahead / ds), 0)
     # desired heading: the path's heading a little ahead, corrected for the lateral offset
     here = pts[index]
     h0 = head[index]
@@ -100,7 +100,7 @@ def driver_command(
     err = _wrap(want - pose[2])
     omega = jnp.clip(cfg.heading_gain * err, -params.omega_max, params.omega_max)
     # speed the path allows: corner speed omega_max / |kappa|, planned deceleration before it
-    horizon = int(round((0.7**2 / (2 * cfg.plan_decel) + 0.3) / ds)) + 1
+    horizon = round((0.7**2 / (2 * cfg.plan_decel) + 0.3) / ds) + 1
     ahead = (index + jnp.arange(horizon)) % n
     v_corner = params.omega_max / jnp.maximum(kappa[ahead], 1e-6)
     dist = jnp.arange(horizon, dtype=jnp.float32) * ds
@@ -113,14 +113,14 @@ def driver_command(
 
 
 def impair(
-    command: Float[Array, "2"], clamp: Float[Array, ""], impaired: Bool[Array, ""]
-) -> Float[Array, "2"]:
+    command: Float[Array, 2], clamp: Float[Array, ""], impaired: Bool[Array, ""]
+) -> Float[Array, 2]:
     """Limit right turns (``u_theta < 0``) to ``-clamp`` [rad/s] when ``impaired``."""
     limited = jnp.stack([command[0], jnp.maximum(command[1], -clamp)])
     return jnp.where(impaired, limited, command)
 
 
-def safety(env: WheelchairEnv, command: Float[Array, "2"], laser: Float[Array, "15"]):
+def safety(env: WheelchairEnv, command: Float[Array, 2], laser: Float[Array, 15]):
     """Cap the forward speed near walls ahead; never limit turning or reversing."""
     cfg = env.config
     clear = clear_ahead(laser, wheelchair.WIDTH / 2 + 0.02)
@@ -128,7 +128,9 @@ def safety(env: WheelchairEnv, command: Float[Array, "2"], laser: Float[Array, "
     return jnp.stack([jnp.minimum(command[0], cap), command[1]])
 
 
-def zones(env: WheelchairEnv, progress: Float[Array, ""]) -> tuple[Bool[Array, " Z"], Int[Array, ""]]:
+def zones(
+    env: WheelchairEnv, progress: Float[Array, ""]
+) -> tuple[Bool[Array, " Z"], Int[Array, ""]]:
     """Which turn zones contain arc length ``progress`` (``(Z,)``) and the first one (or -1)."""
     c = env.course
     length = c.line.length
@@ -141,7 +143,7 @@ def zones(env: WheelchairEnv, progress: Float[Array, ""]) -> tuple[Bool[Array, "
     return inside, first
 
 
-def footprint_hits(env: WheelchairEnv, pose: Float[Array, "3"]) -> Bool[Array, ""]:
+def footprint_hits(env: WheelchairEnv, pose: Float[Array, 3]) -> Bool[Array, ""]:
     """Whether the chair's rectangular footprint overlaps any wall box (separating axes)."""
     w = jnp.asarray(env.course.walls, jnp.float32)  # (n, 5)
     c, s = jnp.cos(pose[2]), jnp.sin(pose[2])

@@ -70,7 +70,7 @@ class SimState(NamedTuple):
     """
 
     data: Any
-    velocity: Float[Array, "2"]
+    velocity: Float[Array, 2]
     index: Int[Array, ""]
     progress: Float[Array, ""]
     time: Float[Array, ""]
@@ -107,9 +107,9 @@ class StepRecord(NamedTuple):
 
     observation: Observation
     label: Label
-    pose: Float[Array, "3"]
-    desired: Float[Array, "2"]
-    executed: Float[Array, "2"]
+    pose: Float[Array, 3]
+    desired: Float[Array, 2]
+    executed: Float[Array, 2]
     demonstrator_h: Bool[Array, ""]
     zone: Int[Array, ""]
     progress: Float[Array, ""]
@@ -200,7 +200,7 @@ class WheelchairEnv:
 
     # ------------------------------------------------------------------ sensing
 
-    def laser_rays(self, pose: Float[Array, "3"]) -> tuple[Array, Array]:
+    def laser_rays(self, pose: Float[Array, 3]) -> tuple[Array, Array]:
         """World-frame laser origins ``(15, 3)`` and unit directions ``(15, 3)`` at ``pose``."""
         x, y, th = pose[0], pose[1], pose[2]
         c, s = jnp.cos(th), jnp.sin(th)
@@ -213,7 +213,7 @@ class WheelchairEnv:
         z = jnp.full_like(ox, self.laser_z)
         return jnp.stack([ox, oy, z], -1), jnp.stack([dx, dy, jnp.zeros_like(dx)], -1)
 
-    def laser(self, data, pose: Float[Array, "3"]) -> Float[Array, "15"]:
+    def laser(self, data, pose: Float[Array, 3]) -> Float[Array, 15]:
         """Laser ranges [m] at ``pose`` (``mjx.ray`` on the walls; no return -> max range)."""
         from mujoco import mjx
 
@@ -275,7 +275,7 @@ class WheelchairEnv:
             params=params,
         )
 
-    def pose(self, state: SimState) -> Float[Array, "3"]:
+    def pose(self, state: SimState) -> Float[Array, 3]:
         """``(x, y, yaw)`` from ``qpos`` (the integrated pose)."""
         return state.data.qpos[:3].astype(jnp.float32)
 
@@ -353,7 +353,9 @@ class WheelchairEnv:
         )
         # -- bookkeeping
         new_pose = data.qpos[:3].astype(jnp.float32)
-        idx = drv.localise(self, jnp.asarray(course.line.points, jnp.float32), new_pose[:2], state.index)
+        idx = drv.localise(
+            self, jnp.asarray(course.line.points, jnp.float32), new_pose[:2], state.index
+        )
         n = len(course.line.s)
         di = (idx - state.index + n // 2) % n - n // 2
         progress = state.progress + di.astype(jnp.float32) * course.line.ds

@@ -129,7 +129,9 @@ def render_course(
     try:
         renderer = mujoco.Renderer(model, height=height, width=width)
     except Exception as err:  # no GL context in this environment
-        raise RuntimeError(f"MuJoCo offscreen rendering unavailable ({err}); set MUJOCO_GL") from err
+        raise RuntimeError(
+            f"MuJoCo offscreen rendering unavailable ({err}); set MUJOCO_GL"
+        ) from err
     cam = mujoco.MjvCamera()
     x0, y0, x1, y1 = c.extent
     cam.lookat[:] = ((x0 + x1) / 2, (y0 + y1) / 2, 0.0)

@@ -127,7 +127,7 @@ def lap_times(final: SimState) -> Float[Array, "... K"]:
     return jnp.diff(final.lap_cross, axis=-1)
 
 
-def finish_time(final: SimState) -> Float[Array, "..."]:
+def finish_time(final: SimState) -> Float[Array, ...]:
     """Time [s] at which each episode completed its ``n_laps`` (NaN if it did not)."""
     k = final.params.n_laps
     return jnp.take_along_axis(final.lap_cross, k[..., None], axis=-1)[..., 0]
@@ -195,5 +195,7 @@ def load_rollout(path: str | os.PathLike) -> Demonstration:
     """Load demonstrations written by :func:`save_rollout` (metadata included)."""
     demo = load_demonstrations(path)
     if demo.meta.get("source") != "ladjax.sim":
-        raise ValueError(f"{os.fspath(path)}: not a ladjax.sim rollout (source {demo.meta.get('source')!r})")
+        raise ValueError(
+            f"{os.fspath(path)}: not a ladjax.sim rollout (source {demo.meta.get('source')!r})"
+        )
     return dataclasses.replace(demo)

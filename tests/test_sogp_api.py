@@ -1,0 +1,134 @@
+"""API contract: one compile per shape, vmap over states, clear errors, non-finite samples."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import compile_count
+
+from ladjax import sogp
+
+TAU, D, CAP = 4, 3, 6
+
+
+def _xy(seed, n=None):
+    r = np.random.default_rng(seed)
+    shape = (TAU, D) if n is None else (n, TAU, D)
+    return jnp.asarray(r.normal(size=shape), jnp.float32), jnp.asarray(r.normal(size=() if n is None else n), jnp.float32)
+
+
+def test_update_compiles_once_across_values_and_eps():
+    gp = sogp.regressor(CAP, TAU, D)
+    update = jax.jit(gp.update)
+    predict = jax.jit(gp.predict)
+    for i, (ls, eps) in enumerate([(1.0, 1e-3), (0.5, 0.0), (2.0, 0.1), (1.3, 1e-5)]):
+        state = gp.init(gp.params(lengthscale=ls, eps=eps, dtype=jnp.float32))
+        for j in range(CAP + 3):  # through growth, full capacity and deletions
+            state, _ = update(state, *_xy(10 * i + j))
+        predict(state, _xy(99)[0])
+    assert compile_count(update) == 1
+    assert compile_count(predict) == 1
+
+
+def test_hot_path_has_no_python_control_flow_on_values():
+    gp = sogp.regressor(CAP, TAU, D)
+    state = gp.init(gp.params(dtype=jnp.float32))
+    jaxpr = jax.make_jaxpr(gp.update)(state, *_xy(0))
+    prims = {e.primitive.name for e in jaxpr.jaxpr.eqns}
+    assert "cond" in prims  # deletion and re-factorisation are branches, not Python ifs
+    # two different states trace to the same program
+    state2, _ = gp.update(state, *_xy(1))
+    assert str(jax.make_jaxpr(gp.update)(state2, *_xy(2))) == str(jaxpr)
+
+
+def test_vmap_over_states_equals_separate_runs():
+    gp = sogp.regressor(CAP, TAU, D)
+    noises = jnp.array([0.01, 0.05, 0.2], jnp.float64)
+    eps = jnp.array([0.0, 1e-3, 0.05], jnp.float64)
+    base = gp.params(dtype=jnp.float64)
+    params = jax.vmap(lambda n, e: base._replace(log_noise=jnp.log(n), eps=e))(noises, eps)
+    xs, ys = _xy(3, n=20)
+    xs, ys = xs.astype(jnp.float64), ys.astype(jnp.float64)
+
+    def run(p):
+        return jax.lax.scan(lambda s, xy: (gp.update(s, *xy)[0], None), gp.init(p), (xs, ys))[0]
+
+    batched = jax.jit(jax.vmap(run))(params)
+    for i in range(3):
+        single = jax.jit(run)(jax.tree_util.tree_map(lambda v, i=i: v[i], params))
+        for a, b in zip(jax.tree_util.tree_leaves(single), jax.tree_util.tree_leaves(batched), strict=True):
+            np.testing.assert_allclose(np.asarray(b)[i], np.asarray(a), rtol=1e-10, atol=1e-12)
+
+
+def test_nonfinite_sample_is_skipped_and_counted():
+    gp = sogp.regressor(CAP, TAU, D)
+    update = jax.jit(gp.update)
+    state = gp.init(gp.params(dtype=jnp.float32))
+    for j in range(4):
+        state, _ = update(state, *_xy(j))
+    x, y = _xy(7)
+    for bad_x, bad_y in [(x.at[1, 2].set(jnp.nan), y), (x, jnp.float32(jnp.inf)), (x.at[0, 0].set(-jnp.inf), y)]:
+        new, info = update(state, bad_x, bad_y)
+        assert bool(info.skipped) and not bool(info.full) and int(info.deleted) == -1
+        assert int(new.n_skipped) == int(state.n_skipped) + 1
+        for name in ("mean", "cov", "basis", "gram", "inv_sqrt", "active", "size"):
+            np.testing.assert_array_equal(getattr(new, name), getattr(state, name), err_msg=name)
+        state = new
+    assert int(state.n_seen) == 7 and int(state.n_skipped) == 3
+
+
+def test_bad_inputs_raise_naming_the_argument():
+    gp = sogp.regressor(CAP, TAU, D, n_outputs=2)
+    state = gp.init(gp.params(dtype=jnp.float32))
+    x, _ = _xy(0)
+    with pytest.raises(ValueError, match=r"x: expected shape \(4, 3\)"):
+        gp.update(state, jnp.zeros((TAU, D + 1)), jnp.zeros(2))
+    with pytest.raises(ValueError, match=r"y: expected shape \(2,\)"):
+        gp.update(state, x, jnp.zeros(3))
+    with pytest.raises(TypeError, match="x: expected a real floating dtype"):
+        gp.update(state, np.full((TAU, D), "a"), jnp.zeros(2))
+    with pytest.raises(TypeError, match="x: expected a real floating dtype"):
+        gp.update(state, jnp.zeros((TAU, D), jnp.complex64), jnp.zeros(2))
+    with pytest.raises(ValueError, match=r"x: expected shape \(4, 3\)"):
+        gp.predict(state, jnp.zeros((TAU + 1, D)))
+    with pytest.raises(ValueError, match="noise"):
+        gp.params(noise=0.0)
+    with pytest.raises(ValueError, match="amplitude"):
+        gp.params(amplitude=-1.0)
+    with pytest.raises(ValueError, match="lengthscale"):
+        gp.params(lengthscale=np.ones(D + 1))
+    with pytest.raises(ValueError, match="eps"):
+        gp.params(eps=-1e-3)
+    with pytest.raises(ValueError, match=r"log_lengthscale: expected shape \(3,\)"):
+        bad = gp.params()
+        gp.init(bad._replace(kernel=bad.kernel._replace(log_lengthscale=jnp.zeros(5))))
+    with pytest.raises(ValueError, match="finite"):
+        bad = gp.params()
+        gp.init(bad._replace(log_noise=jnp.asarray(jnp.nan)))
+    with pytest.raises(ValueError, match="capacity"):
+        sogp.regressor(0, TAU, D)
+    with pytest.raises(ValueError, match="n_outputs"):
+        sogp.SOGPConfig(5, TAU, D, n_outputs=2, likelihood="probit")
+    with pytest.raises(ValueError, match="likelihood"):
+        sogp.SOGPConfig(5, TAU, D, likelihood="poisson")
+
+
+def test_capacity_never_exceeded_and_info_reports_updates():
+    gp = sogp.regressor(CAP, TAU, D)
+    state = gp.init(gp.params(eps=1e-3, dtype=jnp.float32))
+    xs, ys = _xy(5, n=40)
+    state, info = jax.jit(lambda s: jax.lax.scan(lambda s, xy: gp.update(s, *xy), s, (xs, ys)))(state)
+    assert int(state.size) == CAP == int(state.active.sum())
+    full = np.asarray(info.full)
+    deleted = np.asarray(info.deleted)
+    assert full[:CAP].all() and (deleted[:CAP] == -1).all()
+    assert ((deleted >= 0) == (full & (np.arange(40) >= CAP))).all()
+    assert np.all(np.asarray(info.novelty) >= 0) and np.all(np.asarray(info.var) > 0)
+
+
+def test_first_sample_always_becomes_a_bv_even_with_huge_eps():
+    gp = sogp.classifier(CAP, TAU, D)
+    state, info = gp.update(gp.init(gp.params(eps=5.0, dtype=jnp.float32)), *_xy(0))
+    assert bool(info.full) and int(state.size) == 1
+    state, info = gp.update(state, *_xy(1))
+    assert not bool(info.full) and int(state.size) == 1
