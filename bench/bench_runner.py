@@ -27,25 +27,41 @@ def main() -> None:
     ap.add_argument("--policy", choices=["mean", "kernel"], default="kernel")
     ap.add_argument("--no-record", action="store_true")
     ap.add_argument(
+        "--rt-priority",
+        type=int,
+        default=None,
+        help="SCHED_FIFO priority for the loops (needs CAP_SYS_NICE)",
+    )
+    ap.add_argument(
         "--out", default=os.path.join(os.path.dirname(__file__), "results", "bench_runner.json")
     )
     args = ap.parse_args()
 
+    from ladjax.io.runner import RunnerConfig
     from ladjax.io.session import SimSessionConfig, run_sim_session
 
     with tempfile.TemporaryDirectory() as tmp:
         record = None if args.no_record else os.path.join(tmp, "bench.mcap")
-        cfg = SimSessionConfig(duration=args.duration, realtime=True, record=record)
-        t0 = time.perf_counter()
+        cfg = SimSessionConfig(
+            duration=args.duration,
+            realtime=True,
+            record=record,
+            runner=RunnerConfig(rt_priority=args.rt_priority),
+        )
+        t0, c0 = time.perf_counter(), time.process_time()
+        load0 = os.getloadavg()[0]
         summary, runner, _ = run_sim_session(cfg, policy=args.policy)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         size = os.path.getsize(record) if record else 0
     lat = summary["latency"]
     result = {
         "benchmark": "runner_sim_session",
         "duration_s": args.duration,
         "wall_s": wall,
+        "process_cpu_s": cpu,
+        "process_cpu_fraction": cpu / wall,
         "policy": args.policy,
+        "rt_priority": summary["rt_priority"],
         "recording": record is not None,
         "recording_bytes": size,
         "control_hz": runner.config.control_hz,
@@ -63,7 +79,8 @@ def main() -> None:
         "meets_targets": lat["overruns"] == 0 and lat["step"].get("p99_ms", 1e9) <= 5.0,
         "host": {
             "cpus": os.cpu_count(),
-            "loadavg": os.getloadavg(),
+            "loadavg_1min_at_start": load0,
+            "loadavg_at_end": os.getloadavg(),
             "python": platform.python_version(),
             "jax": jax.__version__,
             "backend": jax.default_backend(),

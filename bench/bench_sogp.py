@@ -54,7 +54,9 @@ def make(capacity: int):
 
 def warm_state(gp, params, x, y):
     """A model filled to capacity on the first part of the stream (a realistic state)."""
-    fill = jax.jit(lambda s, x, y: jax.lax.scan(lambda s, xy: (gp.update(s, *xy)[0], None), s, (x, y))[0])
+    fill = jax.jit(
+        lambda s, x, y: jax.lax.scan(lambda s, xy: (gp.update(s, *xy)[0], None), s, (x, y))[0]
+    )
     return jax.block_until_ready(fill(gp.init(params), x, y))
 
 
@@ -153,7 +155,9 @@ def bench_vmap(capacity: int, kind: str, n_gps: int, steps: int, repeats: int) -
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--capacities", type=int, nargs="+", default=[10, 50, 200, 500])
     ap.add_argument("--streams", nargs="+", default=["iid", "mackey_glass"])
     ap.add_argument("--steps", type=int, default=2000, help="scan length per timing")
@@ -165,24 +169,38 @@ def main() -> None:
     ap.add_argument("--out", default="bench/results/sogp.json")
     args = ap.parse_args()
 
-    results = {"benchmark": "sogp_update", "d": D, "tau": TAU, "dtype": "float32", "machine": machine_info()}
+    results = {
+        "benchmark": "sogp_update",
+        "d": D,
+        "tau": TAU,
+        "dtype": "float32",
+        "machine": machine_info(),
+    }
     scan_rows, call_rows, vmap_rows = [], [], []
     for cap in args.capacities:
         for kind in args.streams:
             if not args.skip_scalar:
                 steps = args.steps if cap <= 200 else max(args.steps // 4, 200)
                 row = bench_scan(cap, kind, steps, args.repeats)
-                print(f"scan  cap={cap:4d} {kind:13s} {row['scan_us_per_step']['median']:9.1f} us/step "
-                      f"(full {row['full_update_fraction']:.2f}, delete {row['deletion_fraction']:.2f})")
+                print(
+                    f"scan  cap={cap:4d} {kind:13s} "
+                    f"{row['scan_us_per_step']['median']:9.1f} us/step "
+                    f"(full {row['full_update_fraction']:.2f}, "
+                    f"delete {row['deletion_fraction']:.2f})"
+                )
                 scan_rows.append(row)
                 crow = bench_call(cap, kind, args.calls if cap <= 200 else args.calls // 5)
-                print(f"call  cap={cap:4d} {kind:13s} {crow['call_us']['median']:9.1f} us/call "
-                      f"(dispatch alone {crow['dispatch_only_us']['median']:.1f} us)")
+                print(
+                    f"call  cap={cap:4d} {kind:13s} {crow['call_us']['median']:9.1f} us/call "
+                    f"(dispatch alone {crow['dispatch_only_us']['median']:.1f} us)"
+                )
                 call_rows.append(crow)
             if args.vmap:
                 vrow = bench_vmap(cap, kind, args.vmap, args.vmap_steps, args.repeats)
-                print(f"vmap  cap={cap:4d} {kind:13s} n={args.vmap}: "
-                      f"{vrow['gp_updates_per_s']['median'] / 1e6:.2f} M GP-updates/s")
+                print(
+                    f"vmap  cap={cap:4d} {kind:13s} n={args.vmap}: "
+                    f"{vrow['gp_updates_per_s']['median'] / 1e6:.2f} M GP-updates/s"
+                )
                 vmap_rows.append(vrow)
     results.update(scan=scan_rows, call=call_rows, vmap=vmap_rows)
     write_json(args.out, results)

@@ -38,7 +38,11 @@ def test_features_order_and_dim():
     [
         ("velocity", np.zeros(3), "observation.user.velocity: expected shape (..., 2)"),
         ("command", np.zeros((4, 1)), "observation.user.command: expected shape (2,)"),
-        ("laser", np.zeros(14), "observation.environment.laser: expected shape (15,) laser ranges [m]"),
+        (
+            "laser",
+            np.zeros(14),
+            "observation.environment.laser: expected shape (15,) laser ranges [m]",
+        ),
     ],
 )
 def test_observation_bad_shapes_name_the_field(field, bad, message):
@@ -122,7 +126,9 @@ def test_demonstration_stack_pads_and_masks():
     assert s.batch_shape == (2,) and s.n_steps == 8
     np.testing.assert_array_equal(s.mask[0], [True] * 5 + [False] * 3)
     # padded steps repeat the last real step and are never labelled "assist"
-    np.testing.assert_array_equal(s.observation.user.velocity[0, 5:], np.repeat(a.observation.user.velocity[4:5], 3, 0))
+    np.testing.assert_array_equal(
+        s.observation.user.velocity[0, 5:], np.repeat(a.observation.user.velocity[4:5], 3, 0)
+    )
     assert not np.asarray(s.label.h[0, 5:]).any()
     assert s.meta["course"] == "fig3a" and "seed" not in s.meta
     assert s.meta["n_steps_each"] == (5, 8)
@@ -164,7 +170,9 @@ def test_demonstration_rejects_mismatched_shapes():
     with pytest.raises(ValueError, match="label.a"):
         data.demonstration(obs, Label(h=np.zeros(5, bool), a=np.zeros((4, 2))))
     with pytest.raises(ValueError, match="mask"):
-        data.demonstration(obs, Label(h=np.zeros(5, bool), a=np.zeros((5, 2))), mask=np.ones(4, bool))
+        data.demonstration(
+            obs, Label(h=np.zeros(5, bool), a=np.zeros((5, 2))), mask=np.ones(4, bool)
+        )
     with pytest.raises(TypeError, match="metadata"):
         data.demonstration(obs, Label(h=np.zeros(5, bool), a=np.zeros((5, 2))), metadata={"x": {}})
     assert dataclasses.is_dataclass(_demo(3))

@@ -323,3 +323,20 @@ def test_hardware_session_wiring_with_simulated_transports(tmp_path):
     chair_bus.shutdown()
     assert summary["learner_steps"] >= 1
     assert read_recording(tmp_path / "hw.mcap").summary() is not None
+
+
+def test_bad_laser_is_caught_at_the_boundary_or_sanitised():
+    runner, chair = build_sim_session(_cfg(duration=0.5), step=mean_step, state=mean_init())
+    try:
+        readings = iter([np.full(15, np.inf), np.r_[np.nan, np.ones(14)]])
+        runner.laser = lambda: next(readings)
+        runner.run_lockstep(0.2)
+        assert runner.laser_sanitized == 16 and not runner.link.faults
+        runner.laser = lambda: np.ones(14)
+        runner.stopped = False
+        with pytest.raises(ValueError, match=r"laser: expected shape \(\.\.\., 15\)"):
+            runner.run_lockstep(0.1)
+    finally:
+        runner.close()
+        runner.link.bus.shutdown()
+        chair.bus.shutdown()

@@ -23,7 +23,9 @@ def direct_loop(lengthscale, amplitude, rho, s1, s2):
 
 
 positive = st.floats(0.2, 3.0)
-windows = st.integers(0, 2**31 - 1).map(lambda seed: np.random.default_rng(seed).normal(size=(N, TAU, D)))
+windows = st.integers(0, 2**31 - 1).map(
+    lambda seed: np.random.default_rng(seed).normal(size=(N, TAU, D))
+)
 
 
 @given(windows, st.lists(positive, min_size=D, max_size=D), positive, st.floats(0.5, 3.0))
@@ -48,7 +50,10 @@ def test_gram_positive_definite_and_unit_diagonal(x, ls, amp, rho):
 def test_cross_matches_gram_and_ard_shapes():
     x = jnp.asarray(np.random.default_rng(0).normal(size=(N, TAU, D)))
     p = kernels.recursive_ard_params(1.3, 0.1, 1.01, dim=D, dtype=jnp.float64)
-    np.testing.assert_allclose(kernels.cross(kernels.recursive_ard, p, x, x[2]), kernels.gram(kernels.recursive_ard, p, x)[:, 2])
+    np.testing.assert_allclose(
+        kernels.cross(kernels.recursive_ard, p, x, x[2]),
+        kernels.gram(kernels.recursive_ard, p, x)[:, 2],
+    )
     pa = kernels.ard_params(np.full((TAU, D), 0.7), 0.3, dtype=jnp.float64)
     ka = kernels.gram(kernels.ard, pa, x)
     flat = np.asarray(x).reshape(N, -1) / 0.7

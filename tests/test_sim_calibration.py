@@ -48,3 +48,16 @@ def test_demonstrator_speedup_and_zones(runs):
     assert h.any() and not np.any(h & ~in_hard)
     for cond in ("baseline", "impaired"):
         assert not np.asarray(out[cond].records.label.h).any()
+
+
+def test_demonstration_mask_ends_at_the_finish(runs):
+    env, out = runs
+    res = out["baseline"]
+    demo = to_demonstration(env, res, "baseline")
+    finish = np.asarray(finish_time(res.final))
+    n_real = np.asarray(demo.mask).sum(-1)
+    np.testing.assert_array_equal(n_real, np.ceil(finish / 0.1 - 1e-4).astype(int))
+    # padded steps repeat the last real step
+    last = np.asarray(demo.observation.environment.laser)[0, n_real[0] - 1]
+    np.testing.assert_array_equal(np.asarray(demo.observation.environment.laser)[0, -1], last)
+    assert demo.meta["condition"] == "baseline"

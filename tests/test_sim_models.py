@@ -152,3 +152,25 @@ def test_config_validation():
     p = randomized_params(3, 5, "impaired")
     assert p.v_max.shape == (5,) and bool(p.impaired.all()) and not bool(p.demonstrator.any())
     assert SimConfig().timestep == pytest.approx(0.025)
+
+
+@pytest.mark.filterwarnings("ignore")  # GLFW warns when there is no display
+def test_offscreen_render_if_available(tmp_path):
+    from ladjax.sim.plot import render_course
+
+    try:
+        render_course("fig3a", tmp_path / "r.png", width=160, height=120)
+    except RuntimeError as err:  # no OpenGL context here (set MUJOCO_GL=egl)
+        pytest.skip(str(err))
+    img = __import__("matplotlib.pyplot", fromlist=["imread"]).imread(tmp_path / "r.png")
+    assert img.shape[:2] == (120, 160) and img.std() > 0.01
+
+
+def test_top_down_picture(tmp_path):
+    pytest.importorskip("matplotlib")
+    from ladjax.sim.plot import plot_course
+
+    _, c = _course("fig3b")
+    poses = np.concatenate([c.line.points, c.line.heading[:, None]], axis=1)
+    plot_course(c, tmp_path / "p.png", poses, poses[:, 0] > 3.0)
+    assert (tmp_path / "p.png").stat().st_size > 5000

@@ -14,7 +14,9 @@ TAU, D, CAP = 4, 3, 6
 def _xy(seed, n=None):
     r = np.random.default_rng(seed)
     shape = (TAU, D) if n is None else (n, TAU, D)
-    return jnp.asarray(r.normal(size=shape), jnp.float32), jnp.asarray(r.normal(size=() if n is None else n), jnp.float32)
+    return jnp.asarray(r.normal(size=shape), jnp.float32), jnp.asarray(
+        r.normal(size=() if n is None else n), jnp.float32
+    )
 
 
 def test_update_compiles_once_across_values_and_eps():
@@ -56,7 +58,9 @@ def test_vmap_over_states_equals_separate_runs():
     batched = jax.jit(jax.vmap(run))(params)
     for i in range(3):
         single = jax.jit(run)(jax.tree_util.tree_map(lambda v, i=i: v[i], params))
-        for a, b in zip(jax.tree_util.tree_leaves(single), jax.tree_util.tree_leaves(batched), strict=True):
+        for a, b in zip(
+            jax.tree_util.tree_leaves(single), jax.tree_util.tree_leaves(batched), strict=True
+        ):
             np.testing.assert_allclose(np.asarray(b)[i], np.asarray(a), rtol=1e-10, atol=1e-12)
 
 
@@ -67,7 +71,11 @@ def test_nonfinite_sample_is_skipped_and_counted():
     for j in range(4):
         state, _ = update(state, *_xy(j))
     x, y = _xy(7)
-    for bad_x, bad_y in [(x.at[1, 2].set(jnp.nan), y), (x, jnp.float32(jnp.inf)), (x.at[0, 0].set(-jnp.inf), y)]:
+    for bad_x, bad_y in [
+        (x.at[1, 2].set(jnp.nan), y),
+        (x, jnp.float32(jnp.inf)),
+        (x.at[0, 0].set(-jnp.inf), y),
+    ]:
         new, info = update(state, bad_x, bad_y)
         assert bool(info.skipped) and not bool(info.full) and int(info.deleted) == -1
         assert int(new.n_skipped) == int(state.n_skipped) + 1
@@ -117,7 +125,9 @@ def test_capacity_never_exceeded_and_info_reports_updates():
     gp = sogp.regressor(CAP, TAU, D)
     state = gp.init(gp.params(eps=1e-3, dtype=jnp.float32))
     xs, ys = _xy(5, n=40)
-    state, info = jax.jit(lambda s: jax.lax.scan(lambda s, xy: gp.update(s, *xy), s, (xs, ys)))(state)
+    state, info = jax.jit(lambda s: jax.lax.scan(lambda s, xy: gp.update(s, *xy), s, (xs, ys)))(
+        state
+    )
     assert int(state.size) == CAP == int(state.active.sum())
     full = np.asarray(info.full)
     deleted = np.asarray(info.deleted)

@@ -49,7 +49,9 @@ def test_deletion_invariants(seed, eps, which):
     x = r.normal(size=(T, TAU, D))
     y = np.sign(r.normal(size=T)) if which == 1 else r.normal(size=T)
     params = gp.params(lengthscale=1.0, amplitude=0.5, noise=0.1, eps=eps, dtype=jnp.float64)
-    _, (deleted, size, qk, eig, gram_err) = RUNS[id(gp)](gp.init(params), jnp.asarray(x), jnp.asarray(y))
+    _, (deleted, size, qk, eig, gram_err) = RUNS[id(gp)](
+        gp.init(params), jnp.asarray(x), jnp.asarray(y)
+    )
     assert int(size.max()) <= CAP
     assert (np.asarray(deleted) >= 0).sum() > 0  # deletions did happen
     assert float(qk.max()) < 1e-8
@@ -66,7 +68,11 @@ def _filled(gp, seed, n=CAP + 1, eps=0.0):
     params = gp.params(lengthscale=1.0, amplitude=0.5, noise=0.1, eps=eps, dtype=jnp.float64)
     key = (gp.config, n)
     if key not in _FITS:
-        _FITS[key] = jax.jit(lambda s, xs, ys: jax.lax.scan(lambda s, xy: (gp.update(s, *xy)[0], None), s, (xs, ys))[0])
+        _FITS[key] = jax.jit(
+            lambda s, xs, ys: jax.lax.scan(lambda s, xy: (gp.update(s, *xy)[0], None), s, (xs, ys))[
+                0
+            ]
+        )
     xs, ys = r.normal(size=(n, TAU, D)), r.normal(size=n)
     if gp.config.likelihood == "probit":
         ys = np.sign(ys)
@@ -77,7 +83,9 @@ BIG = sogp.regressor(CAP + 3, TAU, D)
 BIG_REG = sogp.regressor(CAP + 2, TAU, D)
 BIG_CLS = sogp.classifier(CAP + 2, TAU, D)
 PRED = {id(g): jax.jit(jax.vmap(g.predict, (None, 0))) for g in (BIG, BIG_REG, BIG_CLS, REG)}
-DELETE = {id(g): jax.jit(lambda s, i, g=g: sogp.delete(g.config, s, i)) for g in (BIG, BIG_REG, BIG_CLS)}
+DELETE = {
+    id(g): jax.jit(lambda s, i, g=g: sogp.delete(g.config, s, i)) for g in (BIG, BIG_REG, BIG_CLS)
+}
 UPDATE = {id(g): jax.jit(g.update) for g in (BIG_REG, BIG_CLS)}
 
 
@@ -114,7 +122,10 @@ def test_deleting_the_last_added_bv_equals_the_projected_update(seed, likelihood
     assert not bool(pinfo.full)
     np.testing.assert_allclose(sogp.alpha(deleted), sogp.alpha(projected), rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(
-        sogp.covariance_correction(deleted), sogp.covariance_correction(projected), rtol=1e-10, atol=1e-11
+        sogp.covariance_correction(deleted),
+        sogp.covariance_correction(projected),
+        rtol=1e-10,
+        atol=1e-11,
     )
     xs = jnp.asarray(r.normal(size=(5, TAU, D)))
     a = PRED[id(gp)](deleted, xs)

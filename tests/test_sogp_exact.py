@@ -74,7 +74,9 @@ def test_online_regression_order_invariant(seed):
     np.testing.assert_allclose(a.var, b.var, rtol=1e-9, atol=1e-12)
 
 
-@given(st.floats(-4.0, 4.0), st.floats(0.05, 3.0), st.floats(0.01, 1.0), st.sampled_from([-1.0, 1.0]))
+@given(
+    st.floats(-4.0, 4.0), st.floats(0.05, 3.0), st.floats(0.01, 1.0), st.sampled_from([-1.0, 1.0])
+)
 def test_probit_coefficients_are_derivatives_of_log_phi(mu, s2, noise, y):
     """q and r are the first and second derivatives in mu of log Phi(y mu / sqrt(s2 + noise))."""
     from scipy.special import log_ndtr
@@ -83,7 +85,9 @@ def test_probit_coefficients_are_derivatives_of_log_phi(mu, s2, noise, y):
     h = 1e-4
     d1 = (f(mu + h) - f(mu - h)) / (2 * h)
     d2 = (f(mu + h) - 2 * f(mu) + f(mu - h)) / h**2
-    q, r = sogp.probit_coefficients(jnp.array([y]), jnp.array([mu]), jnp.asarray(s2), jnp.asarray(noise))
+    q, r = sogp.probit_coefficients(
+        jnp.array([y]), jnp.array([mu]), jnp.asarray(s2), jnp.asarray(noise)
+    )
     np.testing.assert_allclose(q[0], d1, rtol=1e-6, atol=1e-9)
     np.testing.assert_allclose(r, d2, rtol=1e-4, atol=1e-6)
     qr, rr = probit_qr(y, mu, s2, noise)
@@ -93,10 +97,15 @@ def test_probit_coefficients_are_derivatives_of_log_phi(mu, s2, noise, y):
 
 
 def test_probit_coefficients_stay_finite_in_the_tail():
-    q, r = sogp.probit_coefficients(jnp.array([-1.0]), jnp.array([40.0]), jnp.asarray(0.01), jnp.asarray(0.01))
+    q, r = sogp.probit_coefficients(
+        jnp.array([-1.0]), jnp.array([40.0]), jnp.asarray(0.01), jnp.asarray(0.01)
+    )
     assert np.isfinite(q).all() and np.isfinite(r)
     q32, r32 = sogp.probit_coefficients(
-        jnp.array([-1.0], jnp.float32), jnp.array([40.0], jnp.float32), jnp.float32(0.01), jnp.float32(0.01)
+        jnp.array([-1.0], jnp.float32),
+        jnp.array([40.0], jnp.float32),
+        jnp.float32(0.01),
+        jnp.float32(0.01),
     )
     assert np.isfinite(q32).all() and np.isfinite(r32)
 
@@ -112,7 +121,9 @@ def test_online_probit_equals_dense_adf(seed, ls, amp, noise):
     alpha, c, mean, var = dense_adf_probit(params.kernel, noise, x, y, xs)
     a = np.asarray(state.active)
     np.testing.assert_allclose(np.asarray(sogp.alpha(state))[a][:, 0], alpha, rtol=1e-8, atol=1e-10)
-    np.testing.assert_allclose(np.asarray(sogp.covariance_correction(state))[a][:, a], c, rtol=1e-8, atol=1e-9)
+    np.testing.assert_allclose(
+        np.asarray(sogp.covariance_correction(state))[a][:, a], c, rtol=1e-8, atol=1e-9
+    )
     pred = PRED_CLS(state, jnp.asarray(xs))
     np.testing.assert_allclose(pred.mean[:, 0], mean, rtol=1e-8, atol=1e-10)
     np.testing.assert_allclose(pred.var, var, rtol=1e-8, atol=1e-10)
@@ -150,7 +161,11 @@ def test_plain_ard_regressor_equals_batch(kernel):
     r = np.random.default_rng(5)
     x, y = r.normal(size=(N, TAU, D)), r.normal(size=N)
     params = gp.params(lengthscale=2.0, amplitude=0.4, noise=0.1, eps=0.0, dtype=jnp.float64)
-    state, _ = jax.lax.scan(lambda s, xy: gp.update(s, *xy), gp.init(params), (jnp.asarray(x), jnp.asarray(y)))
+    state, _ = jax.lax.scan(
+        lambda s, xy: gp.update(s, *xy), gp.init(params), (jnp.asarray(x), jnp.asarray(y))
+    )
     k = np.asarray(kernels.gram(kernels.ard, params.kernel, jnp.asarray(x)))
     alpha = np.linalg.solve(k + 0.1 * np.eye(N), y)
-    np.testing.assert_allclose(np.asarray(sogp.alpha(state))[np.asarray(state.active), 0], alpha, rtol=1e-9)
+    np.testing.assert_allclose(
+        np.asarray(sogp.alpha(state))[np.asarray(state.active), 0], alpha, rtol=1e-9
+    )

@@ -31,7 +31,7 @@ def test_float32_recursive_kernel_mackey_glass_100k_steps():
     targets = jnp.asarray(y[:, 0])
 
     s32, (mu32, var32) = _run(jnp.float32, windows, targets)
-    s64, (mu64, _) = _run(jnp.float64, windows, targets)
+    _s64, (mu64, _) = _run(jnp.float64, windows, targets)
 
     for leaf in jax.tree_util.tree_leaves(s32):
         assert np.isfinite(np.asarray(leaf)).all()

@@ -101,7 +101,9 @@ def _freeze(metadata: Mapping[str, Any] | None) -> tuple[tuple[str, Any], ...]:
         try:
             hash(v)
         except TypeError as err:
-            raise TypeError(f"metadata[{k!r}]: value must be hashable (str, number, tuple)") from err
+            raise TypeError(
+                f"metadata[{k!r}]: value must be hashable (str, number, tuple)"
+            ) from err
         out.append((k, v))
     return tuple(out)
 
@@ -167,7 +169,9 @@ def pad_to(demo: Demonstration, length: int) -> Demonstration:
 
     padded = jax.tree_util.tree_map(take, demo)
     mask = jnp.arange(length) < n_real
-    return dataclasses.replace(padded, mask=mask, label=padded.label._replace(h=padded.label.h & mask))
+    return dataclasses.replace(
+        padded, mask=mask, label=padded.label._replace(h=padded.label.h & mask)
+    )
 
 
 def stack_demonstrations(
@@ -239,13 +243,23 @@ def load_demonstrations(path: str | os.PathLike) -> Demonstration:
     except (UnicodeDecodeError, json.JSONDecodeError) as err:
         raise ValueError(f"{path}: corrupt header in demonstration file") from err
     if header.get("format") != FORMAT:
-        raise ValueError(f"{path}: not a ladjax demonstration file (format {header.get('format')!r})")
+        raise ValueError(
+            f"{path}: not a ladjax demonstration file (format {header.get('format')!r})"
+        )
     if int(header.get("version", -1)) > FORMAT_VERSION:
         raise ValueError(
             f"{path}: demonstration format version {header['version']} is newer than this "
             f"ladjax supports ({FORMAT_VERSION}); upgrade ladjax"
         )
-    required = ["user.velocity", "user.command", "environment.laser", "label.h", "label.a", "mask", "time"]
+    required = [
+        "user.velocity",
+        "user.command",
+        "environment.laser",
+        "label.h",
+        "label.a",
+        "mask",
+        "time",
+    ]
     missing = [k for k in required if k not in data]
     if missing:
         raise ValueError(f"{path}: demonstration file lacks arrays {missing}")

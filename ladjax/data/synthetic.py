@@ -37,8 +37,8 @@ def mackey_glass(
         raise ValueError(f"n: expected a positive number of samples, got {n}")
     if dt <= 0 or sample_every <= 0 or delay <= 0:
         raise ValueError("dt, sample_every and delay must be > 0")
-    lag = int(round(delay / dt))
-    stride = int(round(sample_every / dt))
+    lag = round(delay / dt)
+    stride = round(sample_every / dt)
     if stride < 1:
         raise ValueError("sample_every must be >= dt")
     total = (n + discard) * stride + 1

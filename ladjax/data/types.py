@@ -80,7 +80,7 @@ class Label(NamedTuple):
             only where ``h`` is true.
     """
 
-    h: Bool[Array, "..."] | Float[Array, "..."]
+    h: Bool[Array, ...] | Float[Array, ...]
     a: Float[Array, "... 2"]
 
 

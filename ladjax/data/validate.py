@@ -74,7 +74,9 @@ def check_array(
         if jnp.issubdtype(dt, jnp.integer):
             arr = arr.astype(jnp.result_type(float))
     elif kind == "bool":
-        if not (dt == jnp.bool_ or jnp.issubdtype(dt, jnp.integer) or jnp.issubdtype(dt, jnp.floating)):
+        if not (
+            dt == jnp.bool_ or jnp.issubdtype(dt, jnp.integer) or jnp.issubdtype(dt, jnp.floating)
+        ):
             raise TypeError(f"{name}: expected a boolean array, got {dt}")
     elif kind == "int":
         if not jnp.issubdtype(dt, jnp.integer):
@@ -113,9 +115,7 @@ def validate_observation(obs, *, batch_shape: tuple[int, ...] | None = None) -> 
             (``observation.user.velocity`` ...), its expected shape and its units.
     """
     if not isinstance(obs, Observation):
-        raise TypeError(
-            f"observation: expected ladjax.data.Observation, got {type(obs).__name__}"
-        )
+        raise TypeError(f"observation: expected ladjax.data.Observation, got {type(obs).__name__}")
     if not isinstance(obs.user, UserState):
         raise TypeError(f"observation.user: expected UserState, got {type(obs.user).__name__}")
     if not isinstance(obs.environment, EnvironmentState):
@@ -161,7 +161,9 @@ def validate_label(label, *, batch_shape: tuple[int, ...] | None = None) -> Labe
     )
     h = check_array("label.h", label.h, (), units="(assist flag, 0/1)", kind="bool")
     if h.shape != a.shape[:-1]:
-        raise ValueError(f"label.h: expected shape {a.shape[:-1]} (that of label.a[..., 0]), got {h.shape}")
+        raise ValueError(
+            f"label.h: expected shape {a.shape[:-1]} (that of label.a[..., 0]), got {h.shape}"
+        )
     return Label(h=h, a=a)
 
 

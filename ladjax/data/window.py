@@ -84,7 +84,9 @@ def window_push(state: WindowState, u: Float[Array, " d"]) -> tuple[WindowState,
     shifted = jnp.concatenate([state.buffer[1:], row[None]], axis=0)
     first = jnp.broadcast_to(row, (tau, dim))
     buffer = jnp.where(have_any, shifted, jnp.where(valid, first, state.buffer))
-    count = jnp.where(valid, jnp.minimum(state.count, jnp.iinfo(jnp.int32).max - 1) + 1, state.count)
+    count = jnp.where(
+        valid, jnp.minimum(state.count, jnp.iinfo(jnp.int32).max - 1) + 1, state.count
+    )
     new = WindowState(
         buffer=buffer,
         count=count.astype(jnp.int32),
@@ -93,7 +95,9 @@ def window_push(state: WindowState, u: Float[Array, " d"]) -> tuple[WindowState,
     return new, Window(window=buffer, ready=count >= tau, valid=valid)
 
 
-def windows_of(inputs: Float[Array, "T d"], tau: int) -> tuple[Float[Array, "T tau d"], Bool[Array, " T"]]:
+def windows_of(
+    inputs: Float[Array, "T d"], tau: int
+) -> tuple[Float[Array, "T tau d"], Bool[Array, " T"]]:
     """All windows of a finite sequence, exactly as the buffer would produce them.
 
     Returns ``(windows, ready)`` with ``windows[t]`` the window after pushing ``inputs[t]``.

@@ -48,6 +48,7 @@ from ladjax.data.demonstration import Demonstration, demonstration
 from ladjax.data.types import N_LASER, EnvironmentState, Label, Observation, UserState
 
 SCHEMA_NAME = "ladjax.json"
+_PRIORITY = object()
 PROFILE = "ladjax"
 FORMAT_VERSION = 1
 
@@ -160,10 +161,22 @@ class Recorder:
             item = self._queue.get()
             if item is None:
                 return
+            if item[0] is _PRIORITY:
+                from ladjax.io.runner import set_realtime_priority
+
+                set_realtime_priority(item[1])
+                continue
             try:
                 self._write_now(*item)
             except BaseException as err:  # keep the loop alive; report on close
                 self._error = err
+
+    def set_thread_priority(self, priority: int | None) -> None:
+        """Run the writer thread under ``SCHED_FIFO`` at ``priority`` (threaded mode). A
+        writer at normal priority that is preempted while holding the GIL would stall the
+        real-time loops behind it."""
+        if self._queue is not None and priority is not None:
+            self._queue.put((_PRIORITY, int(priority)))
 
     def write(
         self,

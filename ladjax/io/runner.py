@@ -25,6 +25,7 @@ Loop latency and the step's latency are kept for p50/p99 and overrun counts.
 from __future__ import annotations
 
 import gc
+import os
 import sys
 import threading
 import time
@@ -35,7 +36,8 @@ from typing import Any, ClassVar, NamedTuple
 import jax
 import numpy as np
 
-from ladjax.data.types import EnvironmentState, Label, Observation, UserState
+from ladjax.data.types import N_LASER, EnvironmentState, Label, Observation, UserState
+from ladjax.data.validate import check_array
 from ladjax.io.can.link import ChairLink
 from ladjax.io.clock import Clock, ManualClock
 from ladjax.io.falcon.device import DeviceLost, HapticDevice, HapticSample
@@ -43,6 +45,27 @@ from ladjax.io.haptics import ButtonToggle, CommandMap, PairedControllers
 from ladjax.io.record import Recorder, state_digest
 
 StepFn = Callable[[Any, Observation, Label | None], tuple[Any, Any]]
+
+
+def set_realtime_priority(priority: int | None) -> tuple[int, Any] | None:
+    """Put the calling thread under ``SCHED_FIFO`` at ``priority``; return what to restore
+    (``None`` if not applied: no priority asked, not Linux, or not permitted)."""
+    if priority is None or not hasattr(os, "sched_setscheduler"):
+        return None
+    try:
+        old = (os.sched_getscheduler(0), os.sched_getparam(0))
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
+    except (PermissionError, OSError):
+        return None
+    return old
+
+
+def restore_priority(old: tuple[int, Any] | None) -> None:
+    if old is not None:
+        try:
+            os.sched_setscheduler(0, old[0], old[1])
+        except (PermissionError, OSError):
+            pass
 
 
 def output_field(output: Any, name: str) -> Any:
@@ -233,15 +256,18 @@ class HapticLoop:
         self.ticks += 1
         return snap
 
-    def start(self) -> None:
-        """Run :meth:`tick` at ``rate_hz`` on a thread (hardware and real-time sims)."""
+    def start(self, rt_priority: int | None = None) -> None:
+        """Run :meth:`tick` at ``rate_hz`` on a thread (hardware and real-time sims),
+        optionally under ``SCHED_FIFO`` at ``rt_priority``."""
         if self._thread is not None:
             return
+        self._rt_priority = rt_priority
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="ladjax-force-loop", daemon=True)
         self._thread.start()
 
     def _run(self) -> None:
+        self.rt_applied = set_realtime_priority(getattr(self, "_rt_priority", None)) is not None
         period = 1.0 / self.rate_hz
         t_next = self.clock.now()
         while not self._stop.is_set():
@@ -273,6 +299,13 @@ class RunnerConfig:
         stop_on_fault: end the session at the first fault (the chair is stopped either way).
         digest_every: record the learner state's digest every this many steps (0: never).
         dtype: float dtype of the observations given to the step.
+        laser_max_range: what a non-finite laser reading is replaced by [m] (counted).
+        odometry_timeout: measured velocity older than this is a fault [s] (the heartbeat,
+            not this, is the chair's liveness signal; this catches a silent odometry).
+        rt_priority: in :meth:`Runner.run_realtime`, run the control loop (this priority) and
+            the force loop (one higher) under ``SCHED_FIFO`` (Linux; needs CAP_SYS_NICE or
+            an rtprio limit). ``None``: normal scheduling. Both loops sleep every period, so
+            they cannot monopolise a core.
     """
 
     control_hz: float = 100.0
@@ -283,6 +316,9 @@ class RunnerConfig:
     stop_on_fault: bool = True
     digest_every: int = 1
     dtype: str = "float32"
+    laser_max_range: float = 4.0
+    odometry_timeout: float = 0.2
+    rt_priority: int | None = None
 
     def __post_init__(self) -> None:
         if self.mode not in ("demonstrate", "assist", "manual"):
@@ -376,6 +412,7 @@ class Runner:
         self._decim = round(self.config.control_hz / self.config.learner_hz)
         self._dtype = np.dtype(self.config.dtype)
         self.stopped = False
+        self.laser_sanitized = 0
         self.switch_interval = 2e-4
         link.command_timeout = self.config.command_timeout
         if recorder is not None and link.on_frame is None:
@@ -400,7 +437,11 @@ class Runner:
         cfg, dt = self.config, self._dtype
         odo = self.link.odometry
         vel = np.zeros(2) if odo is None else odo.velocity
-        laser = np.asarray(self.laser(), float)
+        laser = np.asarray(check_array("laser", self.laser(), (N_LASER,), units="[m]"), float)
+        bad = ~np.isfinite(laser)
+        if bad.any():  # no return reads the sensor's maximum range, never inf/NaN
+            self.laser_sanitized += int(bad.sum())
+            laser = np.where(bad, cfg.laser_max_range, laser)
         v32 = np.asarray(vel, dt)
         c32 = np.asarray(snap.user_command, dt)
         l32 = np.asarray(laser, dt)
@@ -468,6 +509,9 @@ class Runner:
                 self._fault(
                     "device_lost", f"{self.haptics.user.name}: no sample for {1e3 * age_u:.0f} ms"
                 )
+            odo = self.link.odometry
+            if odo is not None and now - odo.time > cfg.odometry_timeout:
+                self._fault("odometry_lost", f"no odometry for {1e3 * (now - odo.time):.0f} ms")
             if snap.demonstrator is not None and cfg.mode == "demonstrate":
                 age_d = now - snap.demonstrator.time
                 if age_d > cfg.device_timeout:
@@ -563,7 +607,12 @@ class Runner:
         # everything allocated so far is long-lived: keep it out of the collector's scans
         gc.collect()
         gc.freeze()
-        self.haptics.start()
+        prio = self.config.rt_priority
+        old_prio = set_realtime_priority(prio)
+        self.rt_applied = old_prio is not None
+        self.haptics.start(None if prio is None else prio + 1)
+        if prio is not None and self.recorder is not None:
+            self.recorder.set_thread_priority(max(prio - 1, 1))
         try:
             t0 = self.clock.now()
             # wait (up to a second) for the force loop's first sample
@@ -582,6 +631,7 @@ class Runner:
         finally:
             self.haptics.stop()
             sys.setswitchinterval(switch)
+            restore_priority(old_prio)
 
     def summary(self) -> dict[str, Any]:
         """A short report of the session: steps, assistance, faults, discards, latency."""
@@ -597,6 +647,8 @@ class Runner:
             "faults": [f._asdict() for f in self.link.faults],
             "devices": dev_stats,
             "can_rx": self.link.rx.stats.as_dict(),
+            "laser_sanitized": self.laser_sanitized,
+            "rt_priority": self.config.rt_priority if getattr(self, "rt_applied", False) else None,
             "force_loop_ticks": self.haptics.ticks,
             "force_loop_overruns": self.haptics.overruns,
             "latency": self.stats.summary(),

@@ -22,7 +22,7 @@ def recursive_ard(
     params: RecursiveARDParams,
     s1: Float[Array, "... tau d"],
     s2: Float[Array, "... tau d"],
-) -> Float[Array, "..."]:
+) -> Float[Array, ...]:
     """``k(s1, s2) = sigma_f^2 kappa_tau`` with the recursion run from oldest to newest lag.
 
     ``kappa_0 = 1``; ``kappa_j = exp(-|(u_j - u'_j) / l|^2 / 2) exp((kappa_{j-1} - 1) / rho)``.
@@ -48,7 +48,7 @@ def ard(
     params: ARDParams,
     s1: Float[Array, "... tau d"],
     s2: Float[Array, "... tau d"],
-) -> Float[Array, "..."]:
+) -> Float[Array, ...]:
     """Plain ARD squared exponential over the flattened window.
 
     ``k = sigma_f^2 exp(-sum_{j,k} ((u_jk - u'_jk) / l_jk)^2 / 2)`` with ``l`` of shape

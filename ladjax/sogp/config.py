@@ -68,7 +68,9 @@ class SOGPConfig:
             if not isinstance(v, int | np.integer) or isinstance(v, bool) or v < 1:
                 raise ValueError(f"{name}: expected a positive int, got {v!r}")
         if self.likelihood not in ("gaussian", "probit"):
-            raise ValueError(f"likelihood: expected 'gaussian' or 'probit', got {self.likelihood!r}")
+            raise ValueError(
+                f"likelihood: expected 'gaussian' or 'probit', got {self.likelihood!r}"
+            )
         if self.likelihood == "probit" and self.n_outputs != 1:
             raise ValueError(f"n_outputs: a probit classifier has 1 output, got {self.n_outputs}")
         if self.kernel not in KERNELS:

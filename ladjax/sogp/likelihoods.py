@@ -55,6 +55,6 @@ def probit_log_density(y, mean, var) -> Float[Array, ""]:
     return log_ndtr(jnp.sum(y * mean) / jnp.sqrt(var))
 
 
-def probit_probability(mean, var) -> Float[Array, "..."]:
+def probit_probability(mean, var) -> Float[Array, ...]:
     """``P(y = +1) = Phi(mean / sqrt(var))`` (``var`` includes the noise)."""
     return ndtr(mean / jnp.sqrt(var))

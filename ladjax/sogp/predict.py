@@ -15,8 +15,9 @@ def predict(config: SOGPConfig, state: SOGPState, x) -> Prediction:
     """Latent posterior at one window ``x`` (``(tau, dim)``).
 
     ``mean = k_x^T alpha`` (``(p,)``), ``var = k(x, x) + k_x^T C k_x``, computed in whitened
-    form as ``gamma(x) + w^T cov w`` with ``w = W k_x`` (> 0; floored at ``u k*``), ``noise = sigma_n^2``. With no BVs this is the prior
-    ``(0, sigma_f^2)``. ``vmap`` it for many windows.
+    form as ``gamma(x) + w^T cov w`` with ``w = W k_x`` (> 0; floored at ``u k*``),
+    ``noise = sigma_n^2``. With no BVs this is the prior ``(0, sigma_f^2)``. ``vmap`` it for
+    many windows.
     """
     x = check_window(config, x, state.mean.dtype)
     kss = amplitude(state.params.kernel)

@@ -43,7 +43,9 @@ def check_window(config: SOGPConfig, x, dtype, name: str = "x") -> Float[Array, 
 def check_target(config: SOGPConfig, y, dtype) -> Float[Array, " p"]:
     """Static check of one target: ``(p,)`` or scalar for a regressor, scalar/(1,) label."""
     p = config.n_outputs
-    what = "(regression target)" if config.likelihood == "gaussian" else "(class label, > 0 positive)"
+    what = (
+        "(regression target)" if config.likelihood == "gaussian" else "(class label, > 0 positive)"
+    )
     kind = "float" if config.likelihood == "gaussian" else "bool"
     arr = check_array("y", y, (), units=what, kind=kind)
     if arr.shape not in ((p,),) + (((),) if p == 1 else ()):
