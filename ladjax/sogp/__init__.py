@@ -17,7 +17,17 @@ from ladjax.sogp.likelihoods import (
     probit_log_density,
     probit_probability,
 )
+from ladjax.sogp.objective import log_predictive
+from ladjax.sogp.oiesgp import (
+    OIESGP,
+    OIESGPInfo,
+    OIESGPState,
+    oiesgp_classifier,
+    oiesgp_regressor,
+)
 from ladjax.sogp.predict import predict, probability
+from ladjax.sogp.rebuild import bv_gram, rebuild
+from ladjax.sogp.sngd import SNGD, SNGDInfo, SNGDState
 from ladjax.sogp.state import (
     Prediction,
     SOGPState,
@@ -31,6 +41,17 @@ from ladjax.sogp.state import (
 from ladjax.sogp.update import delete, kernel_vector, refactor, update
 
 __all__ = [
+    "OIESGP",
+    "SNGD",
+    "OIESGPInfo",
+    "OIESGPState",
+    "SNGDInfo",
+    "SNGDState",
+    "bv_gram",
+    "log_predictive",
+    "oiesgp_classifier",
+    "oiesgp_regressor",
+    "rebuild",
     "Prediction",
     "SOGPConfig",
     "SOGPParams",

@@ -38,6 +38,7 @@ class SOGPState(NamedTuple):
         params: traced hyper-parameters.
         basis: ``(M, tau, d)`` BV windows (inactive slots zero).
         targets: ``(M, p)`` the target each BV arrived with (for rebuilds).
+        stamp: ``(M,)`` int32, ``n_seen`` when each BV arrived (rebuilds replay in order).
         mean: ``(M, p)`` posterior mean of the whitened BV values ``L^{-1} f_B``.
         cov: ``(M, M)`` posterior covariance of the whitened BV values (PSD, <= I).
         gram: ``(M, M)`` ``K_B`` on active slots, identity on inactive ones.
@@ -54,6 +55,7 @@ class SOGPState(NamedTuple):
     params: SOGPParams
     basis: Float[Array, "M tau d"]
     targets: Float[Array, "M p"]
+    stamp: Int[Array, " M"]
     mean: Float[Array, "M p"]
     cov: Float[Array, "M M"]
     gram: Float[Array, "M M"]
@@ -136,6 +138,7 @@ def init(config: SOGPConfig, params: SOGPParams) -> SOGPState:
         params=params,
         basis=jnp.zeros((m, config.tau, config.dim), dtype),
         targets=jnp.zeros((m, p), dtype),
+        stamp=jnp.zeros((m,), jnp.int32),
         mean=jnp.zeros((m, p), dtype),
         cov=eye,
         gram=eye,

@@ -128,6 +128,7 @@ def delete(config: SOGPConfig, state: SOGPState, index=None) -> tuple[SOGPState,
     new = state._replace(
         basis=state.basis.at[i].set(0.0),
         targets=state.targets.at[i].set(0.0),
+        stamp=state.stamp.at[i].set(0),
         mean=mean.at[i].set(0.0),
         cov=jnp.where(cross, pad, cov),
         gram=jnp.where(cross, pad, state.gram),
@@ -227,6 +228,7 @@ def update(
     grown = state._replace(
         basis=state.basis.at[free].set(jnp.where(full, x, state.basis[free])),
         targets=state.targets.at[free].set(jnp.where(full, y, state.targets[free])),
+        stamp=state.stamp.at[free].set(jnp.where(full, state.n_seen, state.stamp[free])),
         mean=mean,
         cov=cov,
         gram=gram,

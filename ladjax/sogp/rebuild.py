@@ -1,0 +1,158 @@
+"""Rebuild a sparse online GP on its current basis vectors with (new) hyper-parameters.
+
+This is the only O(capacity^3) operation of the OIESGP: after a hyper-parameter step the
+posterior is recomputed from the BVs alone.
+
+- Regression: the exact GP on the BVs with the targets stored when each BV arrived:
+  ``alpha = (K_B + sigma_n^2 I)^{-1} y_B``, ``C = -(K_B + sigma_n^2 I)^{-1}``, computed in the
+  whitened form ``mean = (L^T L + s I)^{-1} L^T y_B``, ``cov = s (L^T L + s I)^{-1}`` (push-
+  through and Woodbury identities; ``s = sigma_n^2``), which is as well conditioned as
+  ``(K_B + s I)`` rather than ``K_B``.
+- Classification: the online (ADF) update re-run over the stored BVs in arrival order.
+
+**A rebuild discards what non-BV samples contributed** (the projected updates of samples that
+did not become BVs): predictions change unless every sample so far became a BV. The OIESGP
+reports the size of that change in its per-step info.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from jax.scipy.linalg import cho_solve, solve_triangular
+
+from ladjax.sogp.config import SOGPConfig, SOGPParams
+from ladjax.sogp.state import SOGPState, active_mask, init
+from ladjax.sogp.update import update
+
+
+def bv_gram(config: SOGPConfig, state: SOGPState, params: SOGPParams | None = None):
+    """``K_B`` recomputed from the BVs (identity on inactive slots)."""
+    p = state.params if params is None else params
+    a = active_mask(state)
+    both = a[:, None] & a[None, :]
+    k = config.kernel_fn(p.kernel, state.basis[:, None], state.basis[None, :])
+    return jnp.where(both, k, jnp.eye(a.shape[0], dtype=k.dtype))
+
+
+def _rebuild_regression(config: SOGPConfig, state: SOGPState, params: SOGPParams) -> SOGPState:
+    a = active_mask(state)
+    both = a[:, None] & a[None, :]
+    n = a.shape[0]
+    eye = jnp.eye(n, dtype=state.mean.dtype)
+    gram = bv_gram(config, state, params)
+    chol = jnp.linalg.cholesky(gram)
+    l0 = jnp.where(both, chol, 0.0)
+    noise = jnp.exp(params.log_noise)
+    system = jnp.linalg.cholesky(l0.T @ l0 + noise * eye)
+    mean = cho_solve((system, True), l0.T @ state.targets)
+    cov = noise * cho_solve((system, True), eye)
+    cov = 0.5 * (cov + cov.T)
+    inv_sqrt = solve_triangular(chol, eye, lower=True)
+    qc_diag = jnp.sum(inv_sqrt * (cov @ inv_sqrt), axis=0)
+    return state._replace(
+        params=params,
+        mean=jnp.where(a[:, None], mean, 0.0),
+        cov=jnp.where(both, cov, eye),
+        gram=gram,
+        inv_sqrt=inv_sqrt,
+        qc_diag=jnp.where(a, qc_diag, 0.0),
+    )
+
+
+def _rebuild_replay(config: SOGPConfig, state: SOGPState, params: SOGPParams) -> SOGPState:
+    a = active_mask(state)
+    n = a.shape[0]
+    order = jnp.argsort(jnp.where(a, state.stamp, jnp.iinfo(jnp.int32).max))
+    xs = jnp.where(a[order][:, None, None], state.basis[order], jnp.nan)  # inactive: skipped
+    ys = state.targets[order]
+    fresh = init(config, params._replace(eps=jnp.zeros_like(params.eps)))
+    fresh = fresh._replace(params=params._replace(eps=jnp.zeros_like(params.eps)))
+
+    def body(s, xy):
+        return update(config, s, xy[0], xy[1], refactor_now=False)[0], None
+
+    replayed, _ = jax.lax.scan(body, fresh, (xs, ys), length=n)
+    return replayed._replace(
+        params=params,
+        stamp=jnp.where(replayed.active, _restamp(state, replayed), 0),
+        n_seen=state.n_seen,
+        n_skipped=state.n_skipped,
+    )
+
+
+def _restamp(old: SOGPState, new: SOGPState):
+    """Carry the original arrival stamps over to the replayed slots (matched by window)."""
+    same = jnp.all(new.basis[:, None] == old.basis[None, :], axis=(-2, -1)) & old.active[None, :]
+    idx = jnp.argmax(same, axis=1)
+    return old.stamp[idx]
+
+
+def reprior(config: SOGPConfig, state: SOGPState, params: SOGPParams) -> SOGPState:
+    """Carry the posterior over to new hyper-parameters keeping *all* it has learned.
+
+    The current posterior over the BV values, ``q(f_B) = N(mu, Sigma)``, is the prior
+    ``N(0, K_B)`` times a Gaussian *site* ``N(f_B; y~, Sigma~)`` that summarises every sample
+    absorbed so far (BVs and projected samples alike). The site does not depend on the
+    kernel, so under new hyper-parameters the posterior is the new prior ``K_B'`` times the
+    same site. In whitened coordinates (old ``v = W f_B ~ N(m, S)``, new
+    ``v' = L'^{-1} f_B``, ``R = W L'``): ``S' = (I + R^T (S^{-1} - I) R)^{-1}``,
+    ``m' = S' R^T S^{-1} m``. With unchanged hyper-parameters ``R`` is orthogonal and the
+    predictions are exactly unchanged. O(m^3).
+
+    The noise variance of a Gaussian likelihood enters only through the site (it is not
+    re-weighted); a likelihood-noise change acts on new samples.
+    """
+    a = active_mask(state)
+    both = a[:, None] & a[None, :]
+    n = a.shape[0]
+    eye = jnp.eye(n, dtype=state.mean.dtype)
+    gram = bv_gram(config, state, params)
+    chol = jnp.linalg.cholesky(gram)
+    rot = state.inv_sqrt @ chol
+    s_chol = jnp.linalg.cholesky(state.cov)
+    s_inv = cho_solve((s_chol, True), eye)
+    site_prec = jnp.where(both, s_inv - eye, 0.0)
+    site_prec = 0.5 * (site_prec + site_prec.T)
+    site_mean = cho_solve((s_chol, True), state.mean)
+    system = jnp.linalg.cholesky(eye + rot.T @ site_prec @ rot)
+    cov = cho_solve((system, True), eye)
+    cov = 0.5 * (cov + cov.T)
+    mean = cho_solve((system, True), rot.T @ site_mean)
+    inv_sqrt = solve_triangular(chol, eye, lower=True)
+    qc_diag = jnp.sum(inv_sqrt * (cov @ inv_sqrt), axis=0)
+    return state._replace(
+        params=params,
+        mean=jnp.where(a[:, None], mean, 0.0),
+        cov=jnp.where(both, cov, eye),
+        gram=gram,
+        inv_sqrt=inv_sqrt,
+        qc_diag=jnp.where(a, qc_diag, 0.0),
+    )
+
+
+def rebuild(
+    config: SOGPConfig,
+    state: SOGPState,
+    params: SOGPParams | None = None,
+    *,
+    method: str = "bvs",
+) -> SOGPState:
+    """The state recomputed for hyper-parameters ``params`` (default: its own).
+
+    Args:
+        method: ``"bvs"``: from the BVs alone (regression: exact GP on the BVs with their
+            stored targets; classification: the online update re-run over the BVs in
+            arrival order) — **discards what non-BV samples contributed**. ``"sites"``: keep
+            everything learned and change only the prior (:func:`reprior`).
+
+    Differentiable in ``params`` (the OIESGP's exact mode differentiates through it).
+    """
+    p = state.params if params is None else params
+    if method == "sites":
+        return reprior(config, state, p)
+    if method != "bvs":
+        raise ValueError(f"method: expected 'bvs' or 'sites', got {method!r}")
+    if config.likelihood == "gaussian":
+        return _rebuild_regression(config, state, p)
+    return _rebuild_replay(config, state, p)
