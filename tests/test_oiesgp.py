@@ -83,7 +83,7 @@ def test_gradient_equals_dense_formula_and_finite_differences(seed, kind):
 
 def test_variance_gradient_has_the_plus_sign():
     """d s2 / d theta = d k* + 2 k^T C dk (the reference code flips the second term's sign)."""
-    model, state, r = _state("reg", 3)
+    _, state, r = _state("reg", 3)
     gp = state.gp
     x = jnp.asarray(r.normal(size=(TAU, D)) * 0.3)
     c = sogp.covariance_correction(gp)
@@ -191,7 +191,7 @@ def test_rebuild_reports_the_change_when_samples_were_projected():
     r = np.random.default_rng(2)
     params = model.params(lengthscale=1.0, amplitude=0.4, noise=0.1, eps=0.3, dtype=jnp.float64)
     xs, ys = r.normal(size=(40, TAU, D)) * 0.5, r.normal(size=40)
-    state, info = _scan(model.update)(model.init(params), jnp.asarray(xs), jnp.asarray(ys))
+    _, info = _scan(model.update)(model.init(params), jnp.asarray(xs), jnp.asarray(ys))
     stepped = np.asarray(info.stepped)
     assert stepped.sum() >= 5 and (np.asarray(info.gp.full) == 0).sum() > 0
     shift = np.asarray(info.rebuild_shift)
@@ -257,7 +257,8 @@ def test_mackey_glass_adaptation_recovers_from_mis_set_hyperparameters(dtype):
     ard = sogp.regressor(30, 10, 1, kernel="ard")
     rmse_ard, _ = _mg_rmse(ard.update, ard.init(ard.params(**kw)), windows, targets)
     print(
-        f"MG one-step RMSE: adaptive {rmse_adapt:.4f}, fixed {rmse_fixed:.4f}, plain ARD {rmse_ard:.4f}"
+        f"MG one-step RMSE: adaptive {rmse_adapt:.4f}, fixed {rmse_fixed:.4f}, "
+        f"plain ARD {rmse_ard:.4f}"
     )
     assert np.isfinite(np.asarray(info.objective)).all()
     assert rmse_adapt < rmse_fixed

@@ -64,6 +64,9 @@ class OIESGPInfo(NamedTuple):
     rebuild_shift: Float[Array, ""]
 
 
+DEFAULT_SNGD = SNGD()
+
+
 def _adaptable(params: SOGPParams):
     return (params.kernel, params.log_noise)
 
@@ -81,7 +84,7 @@ class OIESGP:
     """
 
     config: SOGPConfig
-    sngd: SNGD = SNGD()
+    sngd: SNGD = DEFAULT_SNGD
     exact: bool = False
     rebuild: str = "bvs"
 
@@ -200,7 +203,7 @@ def oiesgp_regressor(
     *,
     kernel: KernelName = "recursive_ard",
     deletion: DeletionScore = "kl",
-    sngd: SNGD = SNGD(),
+    sngd: SNGD = DEFAULT_SNGD,
     exact: bool = False,
 ) -> OIESGP:
     """OIESGP regressor: all kernel hyper-parameters and the noise adapt."""
@@ -215,7 +218,7 @@ def oiesgp_classifier(
     *,
     kernel: KernelName = "recursive_ard",
     deletion: DeletionScore = "kl",
-    sngd: SNGD = SNGD(),
+    sngd: SNGD = DEFAULT_SNGD,
     exact: bool = False,
 ) -> OIESGP:
     """OIESGP probit classifier: the length-scales and ``sigma_f^2`` adapt."""
