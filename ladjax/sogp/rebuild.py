@@ -47,6 +47,14 @@ def _rebuild_regression(config: SOGPConfig, state: SOGPState, params: SOGPParams
     system = jnp.linalg.cholesky(l0.T @ l0 + noise * eye)
     mean = cho_solve((system, True), l0.T @ state.targets)
     cov = noise * cho_solve((system, True), eye)
+    return _whitened_state(state, params, gram, chol, mean, cov)
+
+
+def _whitened_state(state: SOGPState, params, gram, chol, mean, cov) -> SOGPState:
+    """Assemble a state from ``K_B``, its Cholesky factor and a whitened posterior."""
+    a = active_mask(state)
+    both = a[:, None] & a[None, :]
+    eye = jnp.eye(a.shape[0], dtype=state.mean.dtype)
     cov = 0.5 * (cov + cov.T)
     inv_sqrt = solve_triangular(chol, eye, lower=True)
     qc_diag = jnp.sum(inv_sqrt * (cov @ inv_sqrt), axis=0)
@@ -117,18 +125,8 @@ def reprior(config: SOGPConfig, state: SOGPState, params: SOGPParams) -> SOGPSta
     site_mean = cho_solve((s_chol, True), state.mean)
     system = jnp.linalg.cholesky(eye + rot.T @ site_prec @ rot)
     cov = cho_solve((system, True), eye)
-    cov = 0.5 * (cov + cov.T)
     mean = cho_solve((system, True), rot.T @ site_mean)
-    inv_sqrt = solve_triangular(chol, eye, lower=True)
-    qc_diag = jnp.sum(inv_sqrt * (cov @ inv_sqrt), axis=0)
-    return state._replace(
-        params=params,
-        mean=jnp.where(a[:, None], mean, 0.0),
-        cov=jnp.where(both, cov, eye),
-        gram=gram,
-        inv_sqrt=inv_sqrt,
-        qc_diag=jnp.where(a, qc_diag, 0.0),
-    )
+    return _whitened_state(state, params, gram, chol, mean, cov)
 
 
 def rebuild(
