@@ -16,6 +16,8 @@ Numerics (float32 is the default for speed):
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 from jax.scipy.linalg import solve_triangular
@@ -69,11 +71,87 @@ def _coefficients(config: SOGPConfig, y, mu, s2, noise):
     return probit_coefficients(y, mu, s2, noise)
 
 
-def _householder(h, hh, a, axis: int = 0):
-    """Apply ``H = I - 2 h h^T / hh`` to ``a`` along ``axis`` (0: rows, 1: columns)."""
-    if axis == 0:
-        return a - (2.0 / hh) * jnp.outer(h, h @ a)
-    return a - (2.0 / hh) * jnp.outer(a @ h, h)
+def _householder(h, hh, a):
+    """``H a`` with ``H = I - 2 h h^T / hh`` (applied to the rows of ``a``)."""
+    return a - (2.0 / hh) * jnp.outer(h, h @ a)
+
+
+class _Posterior(NamedTuple):
+    """The parts of the state that deletions and re-factorisations rewrite."""
+
+    inv_sqrt: Array
+    mean: Array
+    cov: Array
+    qc_diag: Array
+
+
+def _posterior(state: SOGPState) -> _Posterior:
+    return _Posterior(state.inv_sqrt, state.mean, state.cov, state.qc_diag)
+
+
+def _pad_slot(a, slot, dtype):
+    """Identity row/column at ``slot`` of a square matrix (the inactive-slot convention)."""
+    cross = slot[:, None] | slot[None, :]
+    return jnp.where(cross, jnp.where(slot[:, None] & slot[None, :], 1.0, 0.0).astype(dtype), a)
+
+
+def _delete_posterior(
+    config: SOGPConfig, post: _Posterior, active, index=None
+) -> tuple[_Posterior, Array]:
+    n = post.mean.shape[0]
+    dtype = post.mean.dtype
+    tiny = jnp.finfo(dtype).tiny
+    w = post.inv_sqrt
+
+    # Scores |alpha_i|^2 / (Q_ii + C_ii) (or / Q_ii), with Q + C = W^T cov W.
+    alpha = w.T @ post.mean
+    denom = post.qc_diag if config.deletion == "kl" else jnp.sum(w * w, axis=0)
+    score = jnp.sum(alpha * alpha, axis=1) / jnp.maximum(denom, tiny)
+    i = jnp.argmin(jnp.where(active, score, jnp.inf)) if index is None else index
+    i = jnp.asarray(i, jnp.int32)
+    slot = jnp.arange(n) == i
+
+    # diag(Q + C) after deleting i: P' = P_{-i} - P_{:,i} P_{:,i}^T / P_ii, P = W^T cov W.
+    col = w[:, i]
+    p_col = w.T @ (post.cov @ col)
+    qc_diag = post.qc_diag - p_col * p_col / jnp.maximum(p_col[i], tiny)
+
+    # Reflect c = W[:, i] / |W[:, i]| onto -+e_i (h = c + sign(c_i) e_i, so |h|^2 >= 1).
+    c = col / jnp.sqrt(jnp.maximum(col @ col, tiny))
+    h = c + jnp.where(slot, jnp.where(c[i] < 0, -1.0, 1.0), 0.0).astype(dtype)
+    hh = h @ h
+    w = _householder(h, hh, w)
+    mean = _householder(h, hh, post.mean)
+    # H S H in one symmetric rank-2 update: S - b (h u^T + u h^T) + b^2 (h^T u) h h^T.
+    b = 2.0 / hh
+    u = post.cov @ h
+    cov = post.cov - b * (jnp.outer(h, u) + jnp.outer(u, h)) + (b * b * (h @ u)) * jnp.outer(h, h)
+    # Condition on the innovation coordinate i being 0, then drop it.
+    c_i = cov[:, i]
+    c_ii = jnp.maximum(c_i[i], tiny)
+    mean = mean - jnp.outer(c_i, mean[i]) / c_ii
+    cov = cov - jnp.outer(c_i, c_i) / c_ii
+    new = _Posterior(
+        inv_sqrt=_pad_slot(w, slot, dtype),
+        mean=mean.at[i].set(0.0),
+        cov=_pad_slot(cov, slot, dtype),
+        qc_diag=qc_diag.at[i].set(0.0),
+    )
+    return new, i
+
+
+def _free_slot(state: SOGPState, i, do) -> SOGPState:
+    """Clear slot ``i``'s BV bookkeeping where ``do`` (the posterior parts are done)."""
+    n = state.mean.shape[0]
+    slot = (jnp.arange(n) == i) & do
+    return state._replace(
+        basis=state.basis.at[i].set(jnp.where(do, 0.0, state.basis[i])),
+        targets=state.targets.at[i].set(jnp.where(do, 0.0, state.targets[i])),
+        stamp=state.stamp.at[i].set(jnp.where(do, 0, state.stamp[i])),
+        gram=_pad_slot(state.gram, slot, state.gram.dtype),
+        active=state.active & ~slot,
+        size=state.size - do.astype(jnp.int32),
+    )
 
 
 def delete(config: SOGPConfig, state: SOGPState, index=None) -> tuple[SOGPState, Array]:
@@ -90,54 +168,25 @@ def delete(config: SOGPConfig, state: SOGPState, index=None) -> tuple[SOGPState,
     needs no compaction: slot ``i`` is simply freed. Expanding ``W^T (.) W`` recovers the
     textbook ``alpha``/``C``/``Q`` formulas.
     """
-    n = state.mean.shape[0]
-    dtype = state.mean.dtype
-    tiny = jnp.finfo(dtype).tiny
-    w = state.inv_sqrt
+    post, i = _delete_posterior(config, _posterior(state), state.active, index)
+    new = state._replace(**post._asdict())
+    return _free_slot(new, i, jnp.asarray(True)), i
 
-    # Scores |alpha_i|^2 / (Q_ii + C_ii) (or / Q_ii), with Q + C = W^T cov W.
-    alpha = w.T @ state.mean
-    denom = state.qc_diag if config.deletion == "kl" else jnp.sum(w * w, axis=0)
-    score = jnp.sum(alpha * alpha, axis=1) / jnp.maximum(denom, tiny)
-    i = jnp.argmin(jnp.where(state.active, score, jnp.inf)) if index is None else index
-    i = jnp.asarray(i, jnp.int32)
-    slot = jnp.arange(n) == i
 
-    # diag(Q + C) after deleting i: P' = P_{-i} - P_{:,i} P_{:,i}^T / P_ii, P = W^T cov W.
-    col = w[:, i]
-    p_col = w.T @ (state.cov @ col)
-    qc_diag = state.qc_diag - p_col * p_col / jnp.maximum(p_col[i], tiny)
-
-    # Reflect c = W[:, i] / |W[:, i]| onto -+e_i (h = c + sign(c_i) e_i, so |h|^2 >= 1).
-    c = col / jnp.sqrt(jnp.maximum(col @ col, tiny))
-    h = c + jnp.where(slot, jnp.where(c[i] < 0, -1.0, 1.0), 0.0).astype(dtype)
-    hh = h @ h
-    w = _householder(h, hh, w)
-    mean = _householder(h, hh, state.mean)
-    cov = _householder(h, hh, _householder(h, hh, state.cov), axis=1)
-    # Condition on the innovation coordinate i being 0, then drop it.
-    c_i = cov[:, i]
-    c_ii = jnp.maximum(c_i[i], tiny)
-    mean = mean - jnp.outer(c_i, mean[i]) / c_ii
-    cov = cov - jnp.outer(c_i, c_i) / c_ii
+def _refactor_posterior(post: _Posterior, gram, active) -> _Posterior:
+    chol = jnp.linalg.cholesky(gram)
+    eye = jnp.eye(chol.shape[0], dtype=chol.dtype)
+    rot = (post.inv_sqrt @ chol).T
+    cov = rot @ post.cov @ rot.T
     cov = 0.5 * (cov + cov.T)
-
-    cross = slot[:, None] | slot[None, :]
-    diag = slot[:, None] & slot[None, :]
-    pad = jnp.where(diag, 1.0, 0.0).astype(dtype)
-    new = state._replace(
-        basis=state.basis.at[i].set(0.0),
-        targets=state.targets.at[i].set(0.0),
-        stamp=state.stamp.at[i].set(0),
-        mean=mean.at[i].set(0.0),
-        cov=jnp.where(cross, pad, cov),
-        gram=jnp.where(cross, pad, state.gram),
-        inv_sqrt=jnp.where(cross, pad, w),
-        qc_diag=qc_diag.at[i].set(0.0),
-        active=state.active.at[i].set(False),
-        size=state.size - 1,
+    inv_sqrt = solve_triangular(chol, eye, lower=True)
+    qc_diag = jnp.sum(inv_sqrt * (cov @ inv_sqrt), axis=0)
+    return _Posterior(
+        inv_sqrt=inv_sqrt,
+        mean=rot @ post.mean,
+        cov=cov,
+        qc_diag=jnp.where(active, qc_diag, 0.0),
     )
-    return new, i.astype(jnp.int32)
 
 
 def refactor(state: SOGPState) -> SOGPState:
@@ -147,19 +196,8 @@ def refactor(state: SOGPState) -> SOGPState:
     predictions are unchanged (exactly, up to round-off; ``R`` is orthogonal when ``W_old``
     is exact). Called by :func:`update` every ``config.refactor_every`` samples.
     """
-    chol = jnp.linalg.cholesky(state.gram)
-    eye = jnp.eye(chol.shape[0], dtype=chol.dtype)
-    rot = (state.inv_sqrt @ chol).T
-    cov = rot @ state.cov @ rot.T
-    cov = 0.5 * (cov + cov.T)
-    inv_sqrt = solve_triangular(chol, eye, lower=True)
-    qc_diag = jnp.sum(inv_sqrt * (cov @ inv_sqrt), axis=0)
-    return state._replace(
-        inv_sqrt=inv_sqrt,
-        mean=rot @ state.mean,
-        cov=cov,
-        qc_diag=jnp.where(active_mask(state), qc_diag, 0.0),
-    )
+    post = _refactor_posterior(_posterior(state), state.gram, state.active)
+    return state._replace(**post._asdict())
 
 
 def update(
@@ -238,16 +276,27 @@ def update(
         size=m + full.astype(jnp.int32),
     )
 
-    new, deleted = jax.lax.cond(
-        grown.size > config.capacity,
-        lambda s: delete(config, s),
-        lambda s: (s, jnp.asarray(-1, jnp.int32)),
-        grown,
+    # Only the posterior parts go through the branches (smaller operands, cheaper branches);
+    # the freed slot's bookkeeping is cleared outside.
+    over = grown.size > config.capacity
+    post, freed = jax.lax.cond(
+        over,
+        lambda p: _delete_posterior(config, p, grown.active),
+        lambda p: (p, jnp.asarray(0, jnp.int32)),
+        _posterior(grown),
     )
+    new = _free_slot(grown._replace(**post._asdict()), freed, over)
+    deleted = jnp.where(over, freed, -1)
     if config.refactor_every > 0 or refactor_now is not None:
         if refactor_now is None:
             refactor_now = (state.n_seen + 1) % config.refactor_every == 0
-        new = jax.lax.cond(refactor_now, refactor, lambda s: s, new)
+        post = jax.lax.cond(
+            refactor_now,
+            lambda p: _refactor_posterior(p, new.gram, new.active),
+            lambda p: p,
+            _posterior(new),
+        )
+        new = new._replace(**post._asdict())
 
     new = new._replace(
         n_seen=state.n_seen + 1,
