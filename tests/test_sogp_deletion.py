@@ -22,7 +22,7 @@ def _checks(gp, state):
     qk = jnp.max(jnp.abs(q @ k_true - eye_a))
     cq = sogp.covariance_correction(state) + q
     eig = jnp.linalg.eigvalsh(jnp.where(both, cq, jnp.eye(a.size)))[0]
-    return state.size, qk, eig, jnp.max(jnp.abs(state.gram - k_true))
+    return state.size, qk, eig, jnp.max(jnp.where(both, jnp.abs(state.gram - k_true), 0.0))
 
 
 def _run(gp):

@@ -48,9 +48,9 @@ class SOGPConfig:
         deletion: ``"kl"`` scores ``|alpha_i|^2 / (Q_ii + C_ii)`` (Csato & Opper's KL
             criterion), ``"alpha"`` scores ``|alpha_i|^2 / Q_ii``.
         refactor_every: re-derive the inverse square root ``W`` from a fresh Cholesky
-            factorisation of ``K_B`` every this many samples (0: never). This bounds the
-            round-off that the O(m^2) rank-one and Householder updates of ``W`` accumulate;
-            it costs O(m^3) once per period and leaves predictions unchanged up to round-off.
+            factorisation of ``K_B`` every this many deletions (0: never). This bounds the
+            round-off that the O(m^2) Householder updates of ``W`` accumulate; it costs
+            O(m^3) once per period and leaves predictions unchanged up to round-off.
     """
 
     capacity: int

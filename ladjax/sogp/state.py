@@ -36,12 +36,14 @@ class SOGPState(NamedTuple):
 
     Attributes:
         params: traced hyper-parameters.
-        basis: ``(M, tau, d)`` BV windows (inactive slots zero).
+        basis: ``(M, tau, d)`` BV windows (inactive slots hold stale values; every
+            consumer masks by ``active``, as for ``targets``, ``stamp`` and ``gram``).
         targets: ``(M, p)`` the target each BV arrived with (for rebuilds).
         stamp: ``(M,)`` int32, ``n_seen`` when each BV arrived (rebuilds replay in order).
         mean: ``(M, p)`` posterior mean of the whitened BV values ``L^{-1} f_B``.
         cov: ``(M, M)`` posterior covariance of the whitened BV values (PSD, <= I).
-        gram: ``(M, M)`` ``K_B`` on active slots, identity on inactive ones.
+        gram: ``(M, M)`` ``K_B`` on the active block (rows/columns of inactive slots are
+            stale; mask by ``active``).
         inv_sqrt: ``(M, M)`` ``W`` with ``W gram W^T = I`` (rows: whitened coordinates,
             columns: BV slots).
         qc_diag: ``(M,)`` ``diag(Q + C) = diag(W^T cov W)``, the KL deletion score's
@@ -50,6 +52,7 @@ class SOGPState(NamedTuple):
         size: ``()`` int32, number of active BVs ``m`` (``active.sum()``).
         n_seen: ``()`` int32, samples processed (including skipped ones).
         n_skipped: ``()`` int32, non-finite samples skipped.
+        n_deleted: ``()`` int32, BVs deleted so far (drives the re-factorisation schedule).
     """
 
     params: SOGPParams
@@ -65,6 +68,7 @@ class SOGPState(NamedTuple):
     size: Int[Array, ""]
     n_seen: Int[Array, ""]
     n_skipped: Int[Array, ""]
+    n_deleted: Int[Array, ""]
 
 
 class UpdateInfo(NamedTuple):
@@ -148,6 +152,7 @@ def init(config: SOGPConfig, params: SOGPParams) -> SOGPState:
         size=jnp.zeros((), jnp.int32),
         n_seen=jnp.zeros((), jnp.int32),
         n_skipped=jnp.zeros((), jnp.int32),
+        n_deleted=jnp.zeros((), jnp.int32),
     )
 
 

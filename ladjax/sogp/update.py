@@ -141,17 +141,13 @@ def _delete_posterior(
 
 
 def _free_slot(state: SOGPState, i, do) -> SOGPState:
-    """Clear slot ``i``'s BV bookkeeping where ``do`` (the posterior parts are done)."""
-    n = state.mean.shape[0]
-    slot = (jnp.arange(n) == i) & do
-    return state._replace(
-        basis=state.basis.at[i].set(jnp.where(do, 0.0, state.basis[i])),
-        targets=state.targets.at[i].set(jnp.where(do, 0.0, state.targets[i])),
-        stamp=state.stamp.at[i].set(jnp.where(do, 0, state.stamp[i])),
-        gram=_pad_slot(state.gram, slot, state.gram.dtype),
-        active=state.active & ~slot,
-        size=state.size - do.astype(jnp.int32),
-    )
+    """Mark slot ``i`` free where ``do`` (the posterior parts are already done).
+
+    The slot's window, target, stamp and ``K_B`` row keep stale values: every consumer masks
+    by ``active`` (and the next BV overwrites them), which saves work on every step.
+    """
+    slot = (jnp.arange(state.mean.shape[0]) == i) & do
+    return state._replace(active=state.active & ~slot, size=state.size - do.astype(jnp.int32))
 
 
 def delete(config: SOGPConfig, state: SOGPState, index=None) -> tuple[SOGPState, Array]:
@@ -174,7 +170,8 @@ def delete(config: SOGPConfig, state: SOGPState, index=None) -> tuple[SOGPState,
 
 
 def _refactor_posterior(post: _Posterior, gram, active) -> _Posterior:
-    chol = jnp.linalg.cholesky(gram)
+    both = active[:, None] & active[None, :]
+    chol = jnp.linalg.cholesky(jnp.where(both, gram, jnp.eye(gram.shape[0], dtype=gram.dtype)))
     eye = jnp.eye(chol.shape[0], dtype=chol.dtype)
     rot = (post.inv_sqrt @ chol).T
     cov = rot @ post.cov @ rot.T
@@ -212,9 +209,10 @@ def update(
         y: regression: ``(p,)`` (or ``()`` when ``p == 1``) target; classification: a label,
             ``y > 0`` the positive class (``+1``/``True``), else negative (``-1``/``0``).
         refactor_now: optional bool scalar overriding the re-factorisation schedule
-            (default: every ``config.refactor_every`` samples by ``state.n_seen``). Under
-            ``vmap`` pass a flag computed from an *unbatched* step counter, so that the
-            ``lax.cond`` stays a branch instead of becoming a select that runs every step.
+            (default: on every ``config.refactor_every``-th deletion, inside the deletion
+            branch). Under ``vmap`` pass a flag computed from an *unbatched* step counter,
+            so that the re-factorisation stays a branch instead of becoming a select that
+            runs on every step.
     """
     dtype = state.mean.dtype
     x = check_window(config, x, dtype)
@@ -277,19 +275,32 @@ def update(
     )
 
     # Only the posterior parts go through the branches (smaller operands, cheaper branches);
-    # the freed slot's bookkeeping is cleared outside.
+    # the freed slot is marked outside.
     over = grown.size > config.capacity
-    post, freed = jax.lax.cond(
-        over,
-        lambda p: _delete_posterior(config, p, grown.active),
-        lambda p: (p, jnp.asarray(0, jnp.int32)),
-        _posterior(grown),
-    )
-    new = _free_slot(grown._replace(**post._asdict()), freed, over)
-    deleted = jnp.where(over, freed, -1)
-    if config.refactor_every > 0 or refactor_now is not None:
-        if refactor_now is None:
-            refactor_now = (state.n_seen + 1) % config.refactor_every == 0
+    post = _posterior(grown)
+    keep = lambda p: (p, jnp.asarray(0, jnp.int32))
+    remove = lambda p: _delete_posterior(config, p, grown.active)
+
+    def remove_and_refactor(p):
+        p, i = _delete_posterior(config, p, grown.active)
+        still = grown.active & (jnp.arange(p.mean.shape[0]) != i)
+        return _refactor_posterior(p, grown.gram, still), i
+
+    if refactor_now is None:
+        # Own schedule: W drifts only through deletions, so re-factorise on every
+        # `refactor_every`-th deletion, inside the same branch (one conditional per step).
+        if config.refactor_every > 0:
+            due = (state.n_deleted + 1) % config.refactor_every == 0
+            index = jnp.where(over, jnp.where(due, 2, 1), 0)
+            post, freed = jax.lax.switch(index, [keep, remove, remove_and_refactor], post)
+        else:
+            post, freed = jax.lax.cond(over, remove, keep, post)
+        new = _free_slot(grown._replace(**post._asdict()), freed, over)
+    else:
+        # External (typically unbatched) schedule: a separate branch that stays a branch
+        # under vmap even when the deletion predicate is batched.
+        post, freed = jax.lax.cond(over, remove, keep, post)
+        new = _free_slot(grown._replace(**post._asdict()), freed, over)
         post = jax.lax.cond(
             refactor_now,
             lambda p: _refactor_posterior(p, new.gram, new.active),
@@ -297,7 +308,8 @@ def update(
             _posterior(new),
         )
         new = new._replace(**post._asdict())
-
+    deleted = jnp.where(over, freed, -1)
+    new = new._replace(n_deleted=state.n_deleted + over.astype(jnp.int32))
     new = new._replace(
         n_seen=state.n_seen + 1,
         n_skipped=state.n_skipped + (~ok).astype(jnp.int32),
