@@ -11,16 +11,26 @@ Figures: per step inside ``lax.scan`` (the replay/sweep path), per single jitted
 (the live path; includes dispatch), and with ``--vmap N`` the GP-updates per second of ``N``
 independent GPs advanced together (``vmap`` inside ``scan``), meant for one GPU.
 
+On a small multi-core CPU the XLA runtime's hand-offs between cores dominate a step this
+small; pinning the process to one core (``--pin-cpu 0``, or ``taskset -c 0``) removes them
+and most of the jitter (the JSON records which was used).
+
 Usage::
 
     python bench/bench_sogp.py --out bench/results/sogp_cpu.json
+    python bench/bench_sogp.py --pin-cpu 0 --out bench/results/sogp_cpu_pinned.json
     python bench/bench_sogp.py --vmap 4096 --capacities 50 --out bench/results/sogp_gpu.json
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 import time
+
+if "--pin-cpu" in sys.argv:  # must happen before JAX starts its threads
+    os.sched_setaffinity(0, {int(sys.argv[sys.argv.index("--pin-cpu") + 1])})
 
 import jax
 import jax.numpy as jnp
@@ -166,6 +176,7 @@ def main() -> None:
     ap.add_argument("--vmap", type=int, default=0, help="also time N vmapped GPs")
     ap.add_argument("--vmap-steps", type=int, default=200)
     ap.add_argument("--skip-scalar", action="store_true", help="only the vmapped benchmark")
+    ap.add_argument("--pin-cpu", type=int, default=None, help="run on this one CPU core")
     ap.add_argument("--out", default="bench/results/sogp.json")
     args = ap.parse_args()
 
