@@ -16,6 +16,11 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import os
+import sys
+
+if "--pin-cpu" in sys.argv:  # must happen before JAX starts its threads
+    os.sched_setaffinity(0, {int(sys.argv[sys.argv.index("--pin-cpu") + 1])})
 
 import jax
 import jax.numpy as jnp
@@ -41,6 +46,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--vmap", type=int, nargs="*", default=[8])
     ap.add_argument("--skip-scalar", action="store_true")
+    ap.add_argument("--pin-cpu", type=int, default=None, help="run on this one CPU core")
     ap.add_argument("--out", default="bench/results/oiesgp.json")
     args = ap.parse_args()
 
