@@ -4,7 +4,7 @@ Runs B randomised one-lap episodes under each condition (baseline, impaired, imp
 scripted demonstrator) in one batched MJX rollout each, prints the mean lap times against
 the paper's (44.0 / 61.6 / 46.1 s), saves the demonstrator's demonstrations and a PNG.
 
-    python examples/simulate_fig3a.py [--episodes 20] [--out examples/output]
+    python examples/simulate_fig3a.py [--episodes 20] [--out examples/output] [--render]
 """
 
 from __future__ import annotations
@@ -34,6 +34,9 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=80.0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=str(Path(__file__).parent / "output"))
+    ap.add_argument(
+        "--render", action="store_true", help="also a MuJoCo offscreen render (MUJOCO_GL=egl)"
+    )
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -74,6 +77,11 @@ def main() -> None:
                 f"(paper {s['paper_s']} s), {s['laps']} laps, {s['collisions']} collisions"
             )
     print(f"impaired / demonstrator = {ratio:.3f} (paper 1.34)")
+    if args.render:
+        from ladjax.sim.plot import render_course
+
+        render_course("fig3a", out / "fig3a_render.png")
+    print(f"wrote {out}")
 
 
 if __name__ == "__main__":

@@ -328,6 +328,7 @@ def test_hardware_session_wiring_with_simulated_transports(tmp_path):
 def test_bad_laser_is_caught_at_the_boundary_or_sanitised():
     runner, chair = build_sim_session(_cfg(duration=0.5), step=mean_step, state=mean_init())
     try:
+        runner.warmup()
         readings = iter([np.full(15, np.inf), np.r_[np.nan, np.ones(14)]])
         runner.laser = lambda: next(readings)
         runner.run_lockstep(0.2)

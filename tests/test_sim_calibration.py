@@ -7,7 +7,14 @@ import pytest
 
 pytest.importorskip("mujoco")
 
-from ladjax.sim import batched_rollout, cached_env, lap_times, randomized_params
+from ladjax.sim import (
+    batched_rollout,
+    cached_env,
+    finish_time,
+    lap_times,
+    randomized_params,
+    to_demonstration,
+)
 from ladjax.sim import driver as drv
 
 PAPER = {"baseline": 44.0, "impaired": 61.6, "demonstrator": 46.1}

@@ -3,14 +3,14 @@ assist hook, batching, compile counts, collisions, demonstrations."""
 
 from __future__ import annotations
 
+import importlib
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 mujoco = pytest.importorskip("mujoco")
-
-import importlib  # noqa: E402
 
 from ladjax.data.types import N_LASER, Observation  # noqa: E402
 from ladjax.sim import (  # noqa: E402
@@ -24,14 +24,21 @@ from ladjax.sim import (  # noqa: E402
     to_demonstration,
 )
 from ladjax.sim import driver as drv  # noqa: E402
+from ladjax.sim.wheelchair import LASER_MAX_RANGE  # noqa: E402
 
 rollout_mod = importlib.import_module("ladjax.sim.rollout")
-from ladjax.sim.wheelchair import LASER_MAX_RANGE  # noqa: E402
+T = 520  # control steps of the shared rollouts (one compile each for batched and single)
 
 
 @pytest.fixture(scope="module")
 def env():
     return cached_env(course="fig3a")
+
+
+@pytest.fixture(scope="module")
+def demo_batch(env):
+    params = randomized_params(4, 2, "demonstrator")
+    return params, batched_rollout(env, params, T)
 
 
 def _c_laser(env, pose):
@@ -71,9 +78,9 @@ def test_laser_equals_mujoco_c_mj_ray(env):
 
 
 def test_laser_on_rollout_poses_equals_mj_ray(env):
-    res = rollout(env, episode_params("impaired", seed=1), 60)
-    poses = np.asarray(res.records.pose)[::6]
-    laser = np.asarray(res.records.observation.environment.laser)[::6]
+    res = rollout(env, episode_params("impaired", seed=1), T)
+    poses = np.asarray(res.records.pose)[::40]
+    laser = np.asarray(res.records.observation.environment.laser)[::40]
     ref = np.stack([_c_laser(env, p) for p in poses])
     assert np.abs(laser - ref).max() <= 1e-4
 
@@ -88,7 +95,7 @@ def test_impairment_clamps_right_turns_only():
 
 
 def test_impaired_rollout_commands(env):
-    res = rollout(env, episode_params("impaired", seed=2), 300)
+    res = rollout(env, episode_params("impaired", seed=2), T)
     u = np.asarray(res.records.observation.user.command)
     d = np.asarray(res.records.desired)
     assert u[:, 1].min() >= -0.15 - 1e-6
@@ -96,7 +103,7 @@ def test_impaired_rollout_commands(env):
     right = d[:, 1] < -0.15
     np.testing.assert_allclose(u[~right], d[~right], atol=1e-6)  # ... only that was changed
     np.testing.assert_allclose(u[:, 0], d[:, 0], atol=1e-6)
-    base = rollout(env, episode_params("baseline", seed=2), 300)
+    base = rollout(env, episode_params("baseline", seed=2), T)
     np.testing.assert_allclose(
         np.asarray(base.records.observation.user.command), np.asarray(base.records.desired)
     )
@@ -108,10 +115,13 @@ def _zone_mask(env, progress, kinds):
     return np.asarray(inside)[:, sel].any(axis=1).reshape(np.shape(progress))
 
 
-@pytest.mark.parametrize("course,steps", [("fig3a", 520), ("fig3b", 800)])
-def test_demonstrator_assists_only_in_hard_right_zones(course, steps):
+@pytest.mark.parametrize("course,steps", [("fig3a", T), ("fig3b", 800)])
+def test_demonstrator_assists_only_in_hard_right_zones(course, steps, demo_batch):
     env = cached_env(course=course)
-    res = batched_rollout(env, randomized_params(4, 2, "demonstrator"), steps)
+    if course == "fig3a":
+        res = demo_batch[1]
+    else:
+        res = batched_rollout(env, randomized_params(4, 2, "demonstrator"), steps)
     h = np.asarray(res.records.label.h)
     prog = np.asarray(res.records.progress)
     in_hard = _zone_mask(env, prog, {"hard_right"})
@@ -124,10 +134,11 @@ def test_demonstrator_assists_only_in_hard_right_zones(course, steps):
     u = np.asarray(res.records.observation.user.command)
     assert in_soft.sum() > 5 and (u[..., 1][in_soft] < 0).any()
     # every hard right zone visited was assisted
+    inside, _ = jax.vmap(jax.vmap(lambda p: drv.zones(env, p)))(jnp.asarray(prog))
     for z in np.flatnonzero(env.course.hard):
-        inside, _ = jax.vmap(jax.vmap(lambda p: drv.zones(env, p)))(jnp.asarray(prog))
-        visited = np.asarray(inside)[..., z]
-        assert np.all(h[visited.any(-1)].any(-1) | ~visited.any(-1))
+        visited = np.asarray(inside)[..., z]  # (B, T)
+        assert visited.any()
+        assert (h & visited).any(-1)[visited.any(-1)].all(), env.course.zone_names[z]
     # labels: the assistive action is the driver's unimpaired turn plus noise
     a = np.asarray(res.records.label.a)
     assert np.all(a[~h] == 0)
@@ -135,12 +146,11 @@ def test_demonstrator_assists_only_in_hard_right_zones(course, steps):
     assert int(res.final.collisions.sum()) == 0
 
 
-def test_batched_rollout_equals_single_rollouts(env):
-    params = randomized_params(7, 3, "demonstrator")
-    batch = batched_rollout(env, params, 120)
-    for i in range(3):
+def test_batched_rollout_equals_single_rollouts(env, demo_batch):
+    params, batch = demo_batch
+    for i in range(2):
         p = jax.tree_util.tree_map(lambda x, i=i: x[i], params)
-        one = rollout(env, p, 120)
+        one = rollout(env, p, T)
         np.testing.assert_allclose(
             np.asarray(batch.records.pose[i]), np.asarray(one.records.pose), atol=1e-5
         )
@@ -165,7 +175,7 @@ def test_reset_step_and_rollout_compile_once(env):
     assert step._cache_size() == 1
     before = rollout_mod._batched._cache_size()
     for seed, cond in ((10, "baseline"), (11, "impaired"), (12, "demonstrator")):
-        batched_rollout(env, randomized_params(seed, 2, cond, v_max_range=(0.5, 0.6)), 30)
+        batched_rollout(env, randomized_params(seed, 2, cond, v_max_range=(0.5, 0.6)), T)
     assert rollout_mod._batched._cache_size() - before <= 1
     # the step is one program: its jaxpr does not depend on the condition's values
     s0 = reset(episode_params("baseline"))
@@ -214,13 +224,15 @@ def test_collision_detection(env):
     assert float(res.records.executed[-1, 0]) < 0.05
 
 
-def test_demonstration_arrays_roundtrip(env, tmp_path):
-    res = batched_rollout(env, randomized_params(2, 2, "demonstrator"), 50)
-    demo = to_demonstration(env, res, "demonstrator", {"seed": 2})
-    assert demo.observation.user.velocity.shape == (2, 50, 2)
-    assert demo.observation.environment.laser.shape == (2, 50, N_LASER)
-    assert demo.inputs().shape == (2, 50, 19)
-    assert bool(demo.mask.all())  # no lap finished in 5 s
+def test_demonstration_arrays_roundtrip(env, demo_batch, tmp_path):
+    res = demo_batch[1]
+    demo = to_demonstration(env, res, "demonstrator", {"seed": 4})
+    assert demo.observation.user.velocity.shape == (2, T, 2)
+    assert demo.observation.environment.laser.shape == (2, T, N_LASER)
+    assert demo.inputs().shape == (2, T, 19)
+    n_real = np.asarray(demo.mask).sum(-1)  # the lap (about 45 s) ends inside 52 s
+    assert (n_real < T).all() and (n_real > 400).all()
+    assert not np.asarray(demo.label.h)[~np.asarray(demo.mask)].any()
     assert demo.meta["course"] == "fig3a" and demo.meta["condition"] == "demonstrator"
     assert demo.meta["rate_hz"] == pytest.approx(10.0)
     path = tmp_path / "demo.npz"

@@ -10,9 +10,8 @@ import click
 @click.option(
     "--policy",
     type=click.Choice(["mean", "kernel"]),
-    default="mean",
-    show_default=True,
-    help="The stand-in policy the session ran.",
+    default=None,
+    help="The stand-in policy the session ran (default: the one the recording names).",
 )
 @click.option(
     "--npz",
@@ -41,7 +40,13 @@ def command(recording, policy, npz, source):
     for f in rec.faults():
         click.echo(f"fault: {f['kind']}: {f['detail']}")
     if rec["/learner/step"]:
-        step, init = POLICIES[policy]
+        name = policy or rec.metadata.get("policy", "mean")
+        if name not in POLICIES:
+            raise click.ClickException(
+                f"the recording was made with policy {name!r}; replay it through that step "
+                "from Python (ladjax.io.record.replay)"
+            )
+        step, init = POLICIES[name]
         res = replay(rec, step, init())
         status = (
             "bitwise identical"

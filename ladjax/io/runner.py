@@ -572,7 +572,12 @@ class Runner:
         if self.config.mode == "demonstrate":
             labels.append(Label(h=np.asarray(False), a=np.zeros(2, dt)))
         for label in labels:
-            jax.block_until_ready(self.step(self.state, obs, label))
+            _, out = self.step(self.state, obs, label)
+            # the first host transfers and conversions have one-off costs too
+            np.asarray(output_field(out, "command"))
+            bool(np.asarray(output_field(out, "assist")))
+        check_array("laser", np.asarray(self.laser(), float), (N_LASER,), units="[m]")
+        state_digest(self.state)
         self._warm = True
 
     def run_lockstep(self, duration: float, device_hz: float | None = None) -> None:

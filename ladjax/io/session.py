@@ -97,6 +97,7 @@ def build_sim_session(
     """Wire a simulated session; returns the runner (devices open) and the chair model."""
     if clock is None:
         clock = MonotonicClock() if cfg.realtime else ManualClock()
+    policy_name = policy if step is None else getattr(step, "__name__", "custom")
     if step is None:
         step_fn, init = POLICIES[policy]
         step, state = step_fn, init()
@@ -123,7 +124,7 @@ def build_sim_session(
             "mode": cfg.mode,
             "duration": cfg.duration,
             "limited": cfg.limited,
-            "policy": policy if step is None else getattr(step, "__name__", "custom"),
+            "policy": policy_name,
             "control_hz": cfg.runner.control_hz,
             "learner_hz": cfg.runner.learner_hz,
             "backend": "sim",

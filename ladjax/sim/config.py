@@ -113,8 +113,9 @@ class EpisodeParams(NamedTuple):
         clamp: ``()`` the impairment's right-turn limit [rad/s] (paper: 0.15).
         impaired: ``()`` bool, apply the impairment to the driver's command.
         demonstrator: ``()`` bool, let the scripted demonstrator take over in hard turns.
-        onset_low, onset_high: ``()`` the demonstrator's reaction delay after entering a
-            hard-turn zone is uniform in ``[onset_low, onset_high]`` [s] (0.2-0.8).
+        onset_low, onset_high: ``()`` the demonstrator's reaction delay, from the first
+            step of a hard-turn zone visit on which the user turns right, is uniform in
+            ``[onset_low, onset_high]`` [s] (0.2-0.8), drawn per visit.
         noise: ``(2,)`` std of the demonstrator's action noise (0.03 m/s, 0.05 rad/s).
         start_offset: ``()`` how far behind the start line the chair starts, at rest [m].
         n_laps: ``()`` int, laps after which the demonstration's mask ends.

@@ -2,15 +2,24 @@
 
 Both courses are loops driven counter-clockwise (so most turning is to the left, which the
 impairment leaves alone) through corridors about 1.2 m wide between thin walls, in a room
-6.2 m across. Hard right turns are tight 90 degree corners (fillet radius 0.25 m) inside
-"notches" of the loop; soft right turns are gentle bends (radius 4 m, about 20-25 degrees)
-driven close to the impairment's clamp rate, so under the impairment they cost little and
-look, from the command alone, like the start of a hard turn (paper §5.3).
+6.2 m across. Hard right turns are sharp corners (fillet radius 0.05 m, so the driver slows
+and turns nearly in place at its 0.5 rad/s) at the bottom of a "notch" of the loop; soft
+right turns are gentle bends (radius 2-4 m) that the driver takes close to the impairment's
+clamp rate, so that under the impairment they look, from the command alone, like the start
+of a hard turn (paper §5.3) but cost little time.
 
 Course arithmetic (DESIGN §4): each radian of right turning done at the 0.15 rad/s clamp
-instead of the driver's 0.5 rad/s costs ``1/0.15 - 1/0.5 = 4.67 s``; the two 90 degree hard
-turns of Fig. 3a account for about 14.7 s of the impaired lap's extra time, and the rest
-comes from the chair stopping in front of the wall while it rotates slowly.
+instead of the driver's 0.5 rad/s costs ``1/0.15 - 1/0.5 = 4.67 s``. On Fig. 3a the two
+hard turns R1, R2 are 110 degrees each (the notch's sides lean 20 degrees); the driver does
+about 100 degrees of each at its full turn rate (the rest while approaching and leaving),
+so the impairment costs about ``2 * 1.75 rad * 4.67 s = 16 s``, close to the paper's 17.6 s
+(216 degrees). The soft bend S1 (18 degrees at 4 m, 0.17 rad/s at 0.7 m/s) costs almost
+nothing. The demonstrator reacts 0.2-0.8 s after the driver starts turning right in a hard
+turn's zone, so its lap pays only for those reaction delays. The lap length (19.3 m) and
+the fillet radii of the left turns set the baseline lap. The geometry (lap length, notch
+depth and slant, radii) was chosen with this arithmetic and checked in simulation; nothing in
+the physics, the driver or the demonstrator reads the paper's lap times, and
+``tests/test_sim_calibration.py`` checks what comes out.
 """
 
 from __future__ import annotations

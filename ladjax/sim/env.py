@@ -6,7 +6,12 @@ One control step (0.1 s, the learner's 10 Hz) does, in order:
 2. the autonomous driver computes its desired command ``d_t`` (:mod:`ladjax.sim.driver`);
 3. the impairment turns it into the user's command ``u_t`` (right turns limited);
 4. the observation ``x_t = (v_t, u_t, laser_t)`` is formed;
-5. the scripted demonstrator and/or an ``assist`` policy hook may take over (``h_t, a_t``);
+5. the scripted demonstrator and/or an ``assist`` policy hook may take over (``h_t, a_t``).
+   The demonstrator acts only in hard-right-turn zones (1.0 m before to 1.0 m after the
+   apex of a right turn sharper than 60 degrees): once the user starts turning right there,
+   it waits its reaction delay (uniform 0.2-0.8 s) and then commands what the unimpaired
+   driver wants plus noise (0.03 m/s, 0.05 rad/s) to the zone's end. Soft right turns, left
+   turns and straights are never assisted;
 6. the safety layer caps the executed forward speed near walls;
 7. ``n_substeps`` physics steps: the drive rate-limits the chair's velocity towards the
    command (acceleration limits, so the measured velocity lags the command), sets the
@@ -349,7 +354,7 @@ class WheelchairEnv:
             return (data, vel), None
 
         (data, vel), _ = jax.lax.scan(
-            substep, (state.data, state.velocity), None, length=cfg.n_substeps
+            substep, (state.data, state.velocity), None, length=cfg.n_substeps, unroll=True
         )
         # -- bookkeeping
         new_pose = data.qpos[:3].astype(jnp.float32)
