@@ -1,0 +1,28 @@
+"""Online mixture of sparse-GP experts routed by online kernel k-means (paper §4.2).
+
+Quick use::
+
+    gp = ladjax.sogp.regressor(capacity=50, tau=10, dim=4)
+    ome = ladjax.mixture.mixture(gp, k_max=50)
+    state = ome.init(gp.params(lengthscale=0.1, amplitude=0.05, noise=0.01), w_gen=0.3)
+    state, info = jax.jit(ome.update)(state, window, y)   # info.expert, info.spawned
+    pred = jax.jit(ome.predict)(state, window)             # Prediction(mean, var, noise)
+"""
+
+from ladjax.mixture.ome import (
+    MixtureConfig,
+    MixtureInfo,
+    MixtureState,
+    OnlineMixture,
+    bv_sum,
+    mixture,
+)
+
+__all__ = [
+    "MixtureConfig",
+    "MixtureInfo",
+    "MixtureState",
+    "OnlineMixture",
+    "bv_sum",
+    "mixture",
+]

@@ -1,0 +1,417 @@
+"""Online mixture of sparse-GP experts routed by online kernel k-means (paper §4.2, DESIGN §3.4).
+
+The experts are **one stacked pytree** with a leading ``K_max`` axis (the expert's ``init``
+``vmap``ped over ``K_max``), an ``active`` mask and per-expert ``usage`` counts. No Python loop
+runs over experts and no shape depends on data: routing is a masked argmin over ``K_max``
+distances, and an update gathers one expert, updates it and scatters it back.
+
+**Distance** (paper eq. 7) of a window ``x`` to expert ``k`` with BVs ``b_1..b_m``, computed with
+the expert's own *unit-variance* kernel ``kappa = k / sigma_f^2``::
+
+    d_k = 1 - (2 / m_k) sum_j kappa(b_j, x) + S_k / m_k^2,    S_k = sum_ij kappa(b_i, b_j).
+
+``d_k`` is the squared feature-space distance of ``x`` to the mean of the expert's BVs
+(dimensionless; in ``[0, 2]`` for a non-negative kernel such as ReARD). ``S_k`` is kept in the state
+and updated in ``O(|B_k|)`` kernel evaluations per step from the expert's ``UpdateInfo``
+(``full``: the sample entered the first free slot; ``deleted``: a slot was freed, possibly the
+one just filled), and recomputed in ``O(|B_k|^2)`` after an OIESGP rebuild (which changes the
+kernel's hyper-parameters).
+
+**Routing**: if ``exp(-d_k) < w_gen`` for every active expert and fewer than ``K_max`` exist,
+a new expert is spawned and seeded with the sample (its first update, from the initial
+hyper-parameters); otherwise only the nearest expert is updated. ``w_gen`` is traced (it lives
+in the state), so sweeping it does not recompile.
+
+**Prediction**: winner-takes-all by the same distance (paper eq. 8), or, with
+``combine="precision"``, the precision-weighted combination of all active experts. With no
+expert yet, the prediction is the prior of an untouched expert.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from collections.abc import Callable
+from typing import Any, Literal, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Bool, Float, Int
+
+from ladjax.kernels import amplitude
+from ladjax.sogp.config import SOGPConfig
+from ladjax.sogp.learner import SparseOnlineGP
+from ladjax.sogp.oiesgp import OIESGP
+from ladjax.sogp.state import Prediction, SOGPState, UpdateInfo
+from ladjax.sogp.update import check_target, check_window
+
+Combine = Literal["wta", "precision"]
+
+
+# ---------------------------------------------------------------------------------------------
+# Expert adapter: one interface over SparseOnlineGP and OIESGP.
+# ---------------------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class _Expert:
+    """Static view of an expert learner: its GP config and how to reach the GP state/info."""
+
+    learner: Any  # SparseOnlineGP | OIESGP (both hashable)
+    kind: Literal["sogp", "oiesgp"]
+
+    @property
+    def config(self) -> SOGPConfig:
+        return self.learner.config
+
+    def init(self, params):
+        return self.learner.init(params)
+
+    def update(self, state, x, y, step):
+        if self.kind == "oiesgp":
+            return self.learner.update(state, x, y, step=step)
+        refactor_now = None
+        if step is not None and self.config.refactor_every > 0:
+            refactor_now = (jnp.asarray(step) + 1) % self.config.refactor_every == 0
+        return self.learner.update(state, x, y, refactor_now=refactor_now)
+
+    def predict(self, state, x) -> Prediction:
+        return self.learner.predict(state, x)
+
+    def gp(self, state) -> SOGPState:
+        return state.gp if self.kind == "oiesgp" else state
+
+    def gp_info(self, info) -> UpdateInfo:
+        return info.gp if self.kind == "oiesgp" else info
+
+    def rebuilt(self, info) -> Bool[Array, ""] | None:
+        return info.stepped if self.kind == "oiesgp" else None
+
+
+def _adapt(learner) -> _Expert:
+    if isinstance(learner, OIESGP):
+        return _Expert(learner, "oiesgp")
+    if isinstance(learner, SparseOnlineGP):
+        return _Expert(learner, "sogp")
+    raise TypeError(
+        f"expert: expected a SparseOnlineGP (ladjax.sogp.regressor/classifier) or an OIESGP "
+        f"(ladjax.sogp.oiesgp_regressor/classifier), got {type(learner).__name__}"
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# State, info, config.
+# ---------------------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class MixtureConfig:
+    """Static configuration of the mixture (hashable).
+
+    Attributes:
+        k_max: maximum number of experts ``K_max`` (the leading axis of the stacked experts).
+        combine: ``"wta"`` winner-takes-all prediction (paper eq. 8) or ``"precision"``
+            (precision-weighted combination of the active experts' latent posteriors).
+    """
+
+    k_max: int
+    combine: Combine = "wta"
+
+    def __post_init__(self):
+        k = self.k_max
+        if not isinstance(k, int | np.integer) or isinstance(k, bool) or k < 1:
+            raise ValueError(f"k_max: expected a positive int (number of experts), got {k!r}")
+        if self.combine not in ("wta", "precision"):
+            raise ValueError(f"combine: expected 'wta' or 'precision', got {self.combine!r}")
+
+
+class MixtureState(NamedTuple):
+    """Fixed-shape mixture state (``K = K_max``).
+
+    Attributes:
+        experts: the expert states stacked on a leading ``K`` axis (``SOGPState`` or
+            ``OIESGPState``). Inactive slots hold untouched initial states.
+        active: ``(K,)`` bool, experts in use (slots fill in order and are never freed).
+        usage: ``(K,)`` int32, samples routed to each expert (the seed included).
+        bv_sum: ``(K,)`` ``S_k = sum_ij kappa(b_i, b_j)`` over each expert's active BVs with
+            the unit-variance kernel (dimensionless; 0 on inactive experts).
+        w_gen: ``()`` traced expert-creation threshold in ``(0, 1]``.
+        n_seen: ``()`` int32, samples offered to the mixture.
+    """
+
+    experts: Any
+    active: Bool[Array, " K"]
+    usage: Int[Array, " K"]
+    bv_sum: Float[Array, " K"]
+    w_gen: Float[Array, ""]
+    n_seen: Int[Array, ""]
+
+
+class MixtureInfo(NamedTuple):
+    """Per-step diagnostics (returned beside the state).
+
+    Attributes:
+        expert: ``()`` int32, the expert that was updated (-1: none, a non-finite sample
+            arrived before any expert existed).
+        spawned: ``()`` bool, that expert was created by this sample.
+        distances: ``(K,)`` eq. 7 distances before the update (``inf`` for inactive experts).
+        n_experts: ``()`` int32, active experts after the update.
+        expert_info: the updated expert's own info (``UpdateInfo`` or ``OIESGPInfo``).
+    """
+
+    expert: Int[Array, ""]
+    spawned: Bool[Array, ""]
+    distances: Float[Array, " K"]
+    n_experts: Int[Array, ""]
+    expert_info: Any
+
+
+# ---------------------------------------------------------------------------------------------
+# Kernel sums.
+# ---------------------------------------------------------------------------------------------
+def _unit_kernel(cfg: SOGPConfig, kparams, a, b):
+    return cfg.kernel_fn(kparams, a, b) / amplitude(kparams)
+
+
+def bv_sum(config: SOGPConfig, gp: SOGPState) -> Float[Array, ""]:
+    """``S = sum_ij kappa(b_i, b_j)`` over the active BVs, recomputed in ``O(M^2)``.
+
+    Evaluates the kernel on the stored windows (not ``gp.gram``), so it is an independent
+    check of the incremental bookkeeping.
+    """
+    kp = gp.params.kernel
+    kk = _unit_kernel(config, kp, gp.basis[:, None], gp.basis[None, :])
+    mask = gp.active[:, None] & gp.active[None, :]
+    return jnp.sum(jnp.where(mask, kk, 0.0))
+
+
+def _bv_sum_step(
+    config: SOGPConfig,
+    s: Float[Array, ""],
+    gp_old: SOGPState,
+    x: Float[Array, "tau d"],
+    k_x: Float[Array, " M"],
+    ginfo: UpdateInfo,
+) -> Float[Array, ""]:
+    """``S`` after one GP update, in ``O(M)`` kernel evaluations.
+
+    Args:
+        s: ``S`` before the update.
+        gp_old: the GP state before the update (its kernel parameters were used).
+        x: the sample window.
+        k_x: ``(M,)`` ``kappa(b_j, x)`` over ``gp_old``'s active slots (0 elsewhere).
+        ginfo: the update's info: ``full`` put ``x`` into slot ``argmin(gp_old.active)``;
+            ``deleted >= 0`` then freed a slot of the enlarged set (maybe the new one).
+    """
+    full = ginfo.full
+    free = jnp.argmin(gp_old.active)
+    s = s + jnp.where(full, 2.0 * jnp.sum(k_x) + 1.0, 0.0)
+    basis = gp_old.basis.at[free].set(jnp.where(full, x, gp_old.basis[free]))
+    act = gp_old.active.at[free].set(gp_old.active[free] | full)
+    d = ginfo.deleted
+    i = jnp.maximum(d, 0)
+    row = _unit_kernel(config, gp_old.params.kernel, basis, basis[i][None])
+    others = act & (jnp.arange(act.shape[0]) != i)
+    removed = 2.0 * jnp.sum(jnp.where(others, row, 0.0)) + 1.0
+    return s - jnp.where(d >= 0, removed, 0.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# The learner.
+# ---------------------------------------------------------------------------------------------
+def _take(tree, k):
+    return jax.tree_util.tree_map(lambda a: a[k], tree)
+
+
+def _put(tree, k, sub, do):
+    return jax.tree_util.tree_map(lambda a, b: a.at[k].set(jnp.where(do, b, a[k])), tree, sub)
+
+
+def init(
+    config: MixtureConfig, expert: _Expert, params, w_gen: float | Array = 0.4
+) -> MixtureState:
+    """An empty mixture: ``K_max`` untouched experts with hyper-parameters ``params``.
+
+    Args:
+        config: static mixture configuration.
+        expert: the adapted expert learner.
+        params: the expert's ``SOGPParams`` (every spawned expert starts from them).
+        w_gen: expert-creation threshold in ``(0, 1]`` (Table 1: 0.4 When, 0.3 How).
+    """
+    if not isinstance(w_gen, jax.core.Tracer):
+        w = np.asarray(w_gen, dtype=float)
+        if w.shape != () or not np.isfinite(w) or not 0.0 < w <= 1.0:
+            raise ValueError(
+                f"w_gen: expected a scalar in (0, 1] (exp(-d) threshold), got {w_gen!r}"
+            )
+    one = expert.init(params)
+    experts = jax.vmap(lambda _: one)(jnp.arange(config.k_max))
+    dtype = expert.gp(one).mean.dtype
+    k = config.k_max
+    return MixtureState(
+        experts=experts,
+        active=jnp.zeros((k,), bool),
+        usage=jnp.zeros((k,), jnp.int32),
+        bv_sum=jnp.zeros((k,), dtype),
+        w_gen=jnp.asarray(w_gen, dtype),
+        n_seen=jnp.zeros((), jnp.int32),
+    )
+
+
+def _kernel_rows(expert: _Expert, state: MixtureState, x) -> Float[Array, "K M"]:
+    """``kappa_k(b_j, x)`` for every expert ``k`` and slot ``j`` (0 on inactive slots)."""
+    cfg = expert.config
+    gp = expert.gp(state.experts)
+
+    def one(kp, basis, act):
+        return jnp.where(act, _unit_kernel(cfg, kp, basis, x[None]), 0.0)
+
+    return jax.vmap(one)(gp.params.kernel, gp.basis, gp.active)
+
+
+def _distances(expert: _Expert, state: MixtureState, k_x) -> Float[Array, " K"]:
+    gp = expert.gp(state.experts)
+    m = jnp.maximum(gp.size, 1).astype(k_x.dtype)
+    d = 1.0 - 2.0 * jnp.sum(k_x, axis=1) / m + state.bv_sum / (m * m)
+    return jnp.where(state.active & (gp.size > 0), d, jnp.inf)
+
+
+def route(
+    config: MixtureConfig, expert: _Expert, state: MixtureState, x
+) -> tuple[Int[Array, ""], Float[Array, " K"]]:
+    """The nearest active expert of window ``x`` and all ``(K,)`` distances (eq. 7).
+
+    With no active expert the index is 0 and every distance is ``inf``.
+    """
+    x = check_window(expert.config, x, state.bv_sum.dtype)
+    d = _distances(expert, state, _kernel_rows(expert, state, x))
+    return jnp.argmin(d).astype(jnp.int32), d
+
+
+def update(
+    config: MixtureConfig, expert: _Expert, state: MixtureState, x, y, *, step=None
+) -> tuple[MixtureState, MixtureInfo]:
+    """Route one sample and update one expert (or spawn one seeded with it).
+
+    Args:
+        state: current mixture state.
+        x: ``(tau, dim)`` window.
+        y: the expert's target (regressor ``(p,)``/scalar; classifier label, ``> 0`` positive).
+        step: optional *unbatched* int scalar shared by all configurations (see
+            :meth:`ladjax.sogp.OIESGP.update`); passed to the updated expert.
+    """
+    cfg = expert.config
+    dtype = state.bv_sum.dtype
+    x = check_window(cfg, x, dtype)
+    y_n = check_target(cfg, y, dtype)
+    ok = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(y_n))
+    x_safe = jnp.where(ok, x, 0.0)
+
+    k_x = _kernel_rows(expert, state, x_safe)
+    d = _distances(expert, state, k_x)
+    n_active = jnp.sum(state.active.astype(jnp.int32))
+    close = jnp.any(state.active & (jnp.exp(-d) >= state.w_gen))
+    spawn = ok & (n_active < config.k_max) & ~close
+    k = jnp.where(spawn, jnp.argmin(state.active), jnp.argmin(d)).astype(jnp.int32)
+    commit = spawn | (n_active > 0)
+
+    old = _take(state.experts, k)
+    new, einfo = expert.update(old, x, y, step)
+    ginfo = expert.gp_info(einfo)
+    s = _bv_sum_step(cfg, state.bv_sum[k], expert.gp(old), x_safe, k_x[k], ginfo)
+    rebuilt = expert.rebuilt(einfo)
+    if rebuilt is not None:
+        s = jax.lax.cond(rebuilt, lambda: bv_sum(cfg, expert.gp(new)), lambda: s)
+
+    experts = _put(state.experts, k, new, commit)
+    new_state = MixtureState(
+        experts=experts,
+        active=state.active.at[k].set(state.active[k] | (commit & spawn)),
+        usage=state.usage.at[k].add(commit.astype(jnp.int32)),
+        bv_sum=state.bv_sum.at[k].set(jnp.where(commit, s, state.bv_sum[k])),
+        w_gen=state.w_gen,
+        n_seen=state.n_seen + 1,
+    )
+    info = MixtureInfo(
+        expert=jnp.where(commit, k, -1).astype(jnp.int32),
+        spawned=commit & spawn,
+        distances=d,
+        n_experts=n_active + (commit & spawn).astype(jnp.int32),
+        expert_info=einfo,
+    )
+    return new_state, info
+
+
+def predict(config: MixtureConfig, expert: _Expert, state: MixtureState, x) -> Prediction:
+    """Latent posterior at window ``x``.
+
+    ``"wta"``: the nearest expert's prediction (eq. 8). ``"precision"``: over the active
+    experts, ``var = 1 / sum_k 1/var_k``, ``mean = var sum_k mean_k / var_k`` and ``noise`` the
+    same precision-weighted average of the experts' ``sigma_n^2``. With no active expert both
+    give the prior of an untouched expert.
+    """
+    k, _ = route(config, expert, state, x)
+    if config.combine == "wta":
+        return expert.predict(_take(state.experts, k), x)
+    preds = jax.vmap(expert.predict, in_axes=(0, None))(state.experts, x)
+    any_active = jnp.any(state.active)
+    w = jnp.where(state.active | ~any_active, 1.0 / preds.var, 0.0)
+    w = jnp.where(any_active, w, w * (jnp.arange(w.shape[0]) == 0))  # prior: expert 0
+    var = 1.0 / jnp.sum(w)
+    mean = var * jnp.sum(w[:, None] * preds.mean, axis=0)
+    noise = var * jnp.sum(w * preds.noise)
+    return Prediction(mean=mean, var=var, noise=noise)
+
+
+class OnlineMixture(NamedTuple):
+    """An online mixture of experts: a static config and pure functions over its state.
+
+    - ``init(params, w_gen=0.4) -> MixtureState``
+    - ``update(state, x, y, *, step=None) -> (MixtureState, MixtureInfo)``
+    - ``predict(state, x) -> Prediction`` (``ladjax.sogp.probability`` for a classifier)
+    - ``route(state, x) -> (expert index, (K,) distances)``
+    - ``params(**values)``: the expert's validated hyper-parameters.
+    - ``bv_sums(state) -> (K,)``: every ``S_k`` recomputed from scratch (for checks).
+    """
+
+    config: MixtureConfig
+    expert: Any
+    init: Callable
+    update: Callable
+    predict: Callable
+    route: Callable
+    params: Callable
+    bv_sums: Callable
+
+
+def _bv_sums(expert: _Expert, state: MixtureState) -> Float[Array, " K"]:
+    s = jax.vmap(functools.partial(bv_sum, expert.config))(expert.gp(state.experts))
+    return jnp.where(state.active, s, 0.0)
+
+
+def mixture(learner, k_max: int = 50, *, combine: Combine = "wta") -> OnlineMixture:
+    """An online mixture of ``k_max`` experts of type ``learner``.
+
+    Args:
+        learner: a :class:`ladjax.sogp.SparseOnlineGP` (``regressor``/``classifier``) or an
+            :class:`ladjax.sogp.OIESGP` (``oiesgp_regressor``/``oiesgp_classifier``).
+        k_max: maximum number of experts (Table 1: 50).
+        combine: prediction rule, ``"wta"`` (eq. 8) or ``"precision"``.
+
+    Example::
+
+        gp = ladjax.sogp.regressor(capacity=50, tau=10, dim=4)
+        ome = ladjax.mixture.mixture(gp, k_max=50)
+        state = ome.init(gp.params(lengthscale=0.1, amplitude=0.05, noise=0.01), w_gen=0.3)
+        state, info = jax.jit(ome.update)(state, window, y)
+        pred = jax.jit(ome.predict)(state, window)
+    """
+    config = MixtureConfig(k_max, combine)
+    expert = _adapt(learner)
+    return OnlineMixture(
+        config=config,
+        expert=learner,
+        init=functools.partial(init, config, expert),
+        update=functools.partial(update, config, expert),
+        predict=functools.partial(predict, config, expert),
+        route=functools.partial(route, config, expert),
+        params=learner.params,
+        bv_sums=functools.partial(_bv_sums, expert),
+    )
