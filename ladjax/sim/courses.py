@@ -94,6 +94,13 @@ def _dovetail(p_in, p_out, q_in, q_out, y_nb: float, h: float, w: float) -> list
     return walls
 
 
+def _notch_x(w: float, c: float, off: float, depth: float, slant_deg: float):
+    """x of the dovetail notch's corners: right bottom (R1), right top, left bottom, left top."""
+    x_rb = w - c - off - off / math.cos(math.radians(slant_deg))
+    x_rt = x_rb - depth * math.tan(math.radians(slant_deg))
+    return x_rb, x_rt, w - x_rb, w - x_rt
+
+
 def fig3a(
     *,
     bottom_width: float = 1.7,
@@ -124,10 +131,7 @@ def fig3a(
     y_r = yb + 2 * _T + c  # centreline at the notch bottom (R1, R2)
     y_top = y_r + notch_depth  # centreline of the top corridors
     h = y_top + c
-    tan_a = math.tan(math.radians(slant_deg))
-    x_rb = w - c - off - off / math.cos(math.radians(slant_deg))  # R1, bottom of right side
-    x_rt = x_rb - notch_depth * tan_a
-    x_lb, x_lt = w - x_rb, w - x_rt
+    x_rb, x_rt, x_lb, x_lt = _notch_x(w, c, off, notch_depth, slant_deg)
     vertices = (
         (c, c),
         (w / 2, c + soft_rise),
@@ -197,10 +201,7 @@ def fig3b(
     y_r = yb + 2 * _T + c
     y_top = y_r + notch_depth
     h = y_top + c
-    tan_a = math.tan(math.radians(slant_deg))
-    x_rb = w - c - off - off / math.cos(math.radians(slant_deg))
-    x_rt = x_rb - notch_depth * tan_a
-    x_lb, x_lt = w - x_rb, w - x_rt
+    x_rb, x_rt, x_lb, x_lt = _notch_x(w, c, off, notch_depth, slant_deg)
     vertices = (
         (c, c),
         (x1, c),

@@ -35,13 +35,16 @@ def bv_gram(config: SOGPConfig, state: SOGPState, params: SOGPParams | None = No
     return jnp.where(both, k, jnp.eye(a.shape[0], dtype=k.dtype))
 
 
-def _rebuild_regression(config: SOGPConfig, state: SOGPState, params: SOGPParams) -> SOGPState:
+def _new_prior(config: SOGPConfig, state: SOGPState, params: SOGPParams):
+    """Active-block mask, identity, ``K_B`` under ``params`` and its Cholesky factor."""
     a = active_mask(state)
-    both = a[:, None] & a[None, :]
-    n = a.shape[0]
-    eye = jnp.eye(n, dtype=state.mean.dtype)
     gram = bv_gram(config, state, params)
-    chol = jnp.linalg.cholesky(gram)
+    eye = jnp.eye(a.shape[0], dtype=state.mean.dtype)
+    return a[:, None] & a[None, :], eye, gram, jnp.linalg.cholesky(gram)
+
+
+def _rebuild_regression(config: SOGPConfig, state: SOGPState, params: SOGPParams) -> SOGPState:
+    both, eye, gram, chol = _new_prior(config, state, params)
     l0 = jnp.where(both, chol, 0.0)
     noise = jnp.exp(params.log_noise)
     system = jnp.linalg.cholesky(l0.T @ l0 + noise * eye)
@@ -111,12 +114,7 @@ def reprior(config: SOGPConfig, state: SOGPState, params: SOGPParams) -> SOGPSta
     The noise variance of a Gaussian likelihood enters only through the site (it is not
     re-weighted); a likelihood-noise change acts on new samples.
     """
-    a = active_mask(state)
-    both = a[:, None] & a[None, :]
-    n = a.shape[0]
-    eye = jnp.eye(n, dtype=state.mean.dtype)
-    gram = bv_gram(config, state, params)
-    chol = jnp.linalg.cholesky(gram)
+    both, eye, gram, chol = _new_prior(config, state, params)
     rot = state.inv_sqrt @ chol
     s_chol = jnp.linalg.cholesky(state.cov)
     s_inv = cho_solve((s_chol, True), eye)
