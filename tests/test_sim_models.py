@@ -57,7 +57,7 @@ def test_walls_are_boxes_and_the_laser_sees_only_walls(name):
     world = [g for g in range(m.ngeom) if m.geom_bodyid[g] == 0]
     types = {int(m.geom_type[g]) for g in world if m.geom_group[g] == 0}
     assert types == {int(mujoco.mjtGeom.mjGEOM_BOX)}
-    assert len(c.walls) <= 16  # few, large boxes
+    assert len(c.walls) <= 16  # model spec (issue 6): "walls are few, large boxes"; not a timing
     chair = [g for g in range(m.ngeom) if m.geom_bodyid[g] != 0]
     assert all(m.geom_group[g] != 0 for g in chair)
 

@@ -77,8 +77,7 @@ def _rebuild_replay(config: SOGPConfig, state: SOGPState, params: SOGPParams) ->
     order = jnp.argsort(jnp.where(a, state.stamp, jnp.iinfo(jnp.int32).max))
     xs = jnp.where(a[order][:, None, None], state.basis[order], jnp.nan)  # inactive: skipped
     ys = state.targets[order]
-    fresh = init(config, params._replace(eps=jnp.zeros_like(params.eps)))
-    fresh = fresh._replace(params=params._replace(eps=jnp.zeros_like(params.eps)))
+    fresh = init(config, params._replace(eps=jnp.zeros_like(params.eps)))  # every BV re-enters
 
     def body(s, xy):
         return update(config, s, xy[0], xy[1], refactor_now=False)[0], None
