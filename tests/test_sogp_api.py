@@ -85,6 +85,15 @@ def test_nonfinite_sample_is_skipped_and_counted():
     assert int(state.n_seen) == 7 and int(state.n_skipped) == 3
 
 
+def test_nonfinite_class_label_is_skipped_not_read_as_negative():
+    gp = sogp.classifier(CAP, TAU, D)
+    update = jax.jit(gp.update)
+    state = gp.init(gp.params(dtype=jnp.float32))
+    x, _ = _xy(3)
+    new, info = update(state, x, jnp.float32(jnp.nan))
+    assert bool(info.skipped) and int(new.size) == 0 and int(new.n_skipped) == 1
+
+
 def test_bad_inputs_raise_naming_the_argument():
     gp = sogp.regressor(CAP, TAU, D, n_outputs=2)
     state = gp.init(gp.params(dtype=jnp.float32))

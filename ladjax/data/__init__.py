@@ -8,7 +8,7 @@ from ladjax.data.demonstration import (
     save_demonstrations,
     stack_demonstrations,
 )
-from ladjax.data.synthetic import delay_embedding, mackey_glass
+from ladjax.data.synthetic import assistance_task, delay_embedding, mackey_glass
 from ladjax.data.types import (
     N_LASER,
     AssistantState,
@@ -35,6 +35,7 @@ __all__ = [
     "UserState",
     "Window",
     "WindowState",
+    "assistance_task",
     "check_array",
     "delay_embedding",
     "demonstration",

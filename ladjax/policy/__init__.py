@@ -1,0 +1,62 @@
+"""The LAD model and shared-control policy (paper §3, §4.3, eq. 1; DESIGN §3.5).
+
+Quick use::
+
+    model = ladjax.policy.lad()                       # Table 1 defaults, float32
+    state = model.init()
+    state, out = model.step(state, obs, label)       # demonstrating: predict, then learn
+    state, out = model.step(state, obs)              # assisting: out.command, out.assist
+    state, outs = ladjax.policy.replay(model.config, state, demo)   # lax.scan over a log
+"""
+
+from ladjax.policy.checkpoint import load_model, save_model
+from ladjax.policy.config import (
+    HOW_TO_HELP,
+    WHEN_TO_HELP,
+    ExpertDefaults,
+    LADConfig,
+    LADParams,
+)
+from ladjax.policy.metrics import auc, nlpd, precision_recall, rmse
+from ladjax.policy.model import (
+    LADModel,
+    LADState,
+    PolicyOutput,
+    count_experts,
+    init,
+    lad,
+    log_likelihood,
+    predict,
+    step,
+)
+from ladjax.policy.replay import replay
+from ladjax.policy.sweeps import SweepResult, batched_init, batched_step, grid, sweep
+
+__all__ = [
+    "HOW_TO_HELP",
+    "WHEN_TO_HELP",
+    "ExpertDefaults",
+    "LADConfig",
+    "LADModel",
+    "LADParams",
+    "LADState",
+    "PolicyOutput",
+    "SweepResult",
+    "auc",
+    "batched_init",
+    "batched_step",
+    "count_experts",
+    "grid",
+    "init",
+    "lad",
+    "load_model",
+    "log_likelihood",
+    "nlpd",
+    "precision_recall",
+    "predict",
+    "replay",
+    "rmse",
+    "save_model",
+    "step",
+    "sweep",
+]

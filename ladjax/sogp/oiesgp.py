@@ -26,6 +26,7 @@ from typing import NamedTuple
 import jax
 import jax.flatten_util
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Bool, Float
 
 from ladjax.sogp import predict as _predict
@@ -187,11 +188,11 @@ def _mask(config: SOGPConfig) -> tuple[bool, ...]:
         adapt = config.likelihood == "gaussian" or any(
             n in ("log_lengthscale", "log_amplitude") for n in names
         )
-        leaves.append(jnp.full(jnp.shape(leaf), adapt))
+        leaves.append(np.full(np.shape(leaf), adapt))  # numpy: also safe under a trace
         return leaf
 
     jax.tree_util.tree_map_with_path(mark, _adaptable(dummy))
-    flat = jnp.concatenate([jnp.ravel(m) for m in leaves])
+    flat = np.concatenate([np.ravel(m) for m in leaves])
     return tuple(bool(v) for v in flat)
 
 

@@ -55,7 +55,8 @@ def check_target(config: SOGPConfig, y, dtype) -> Float[Array, " p"]:
         raise ValueError(f"y: expected shape {shape} {what}, got {arr.shape}")
     arr = jnp.reshape(arr, (p,)).astype(dtype)
     if config.likelihood == "probit":
-        arr = jnp.where(arr > 0, 1.0, -1.0).astype(dtype)
+        # a non-finite label stays NaN, so the update skips it (NaN > 0 would read as -1)
+        arr = jnp.where(jnp.isfinite(arr), jnp.where(arr > 0, 1.0, -1.0), jnp.nan).astype(dtype)
     return arr
 
 

@@ -1,0 +1,135 @@
+"""Save and load a LAD model (its static config and its state) as a versioned ``.npz`` file.
+
+The file holds a JSON header (format name, version, the :class:`LADConfig`, the dtype, the
+ladjax version) and every state leaf as an array named by its pytree path. Loading rebuilds
+the state's structure from the config and checks every leaf's name, shape and dtype, so a
+file from a different config, a truncated file or a foreign file fails with a clear error
+instead of producing a model that silently predicts something else. Writing goes through a
+temporary file and an atomic rename, so an interrupted save never leaves a half-written model.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import tempfile
+import zipfile
+
+import jax
+import numpy as np
+
+from ladjax import __version__
+from ladjax.policy.config import ExpertDefaults, LADConfig
+from ladjax.policy.model import LADState, init
+from ladjax.sogp.sngd import SNGD
+
+FORMAT = "ladjax.policy.model"
+FORMAT_VERSION = 1
+
+
+def _config_to_json(config: LADConfig) -> dict:
+    return dataclasses.asdict(config)
+
+
+def _config_from_json(d: dict) -> LADConfig:
+    d = dict(d)
+    d["when"] = ExpertDefaults(**d["when"])
+    d["how"] = ExpertDefaults(**d["how"])
+    s = {k: tuple(v) if isinstance(v, list) else v for k, v in d["sngd"].items()}
+    d["sngd"] = SNGD(**s)
+    return LADConfig(**d)
+
+
+def _leaves(state: LADState) -> dict[str, np.ndarray]:
+    flat, _ = jax.tree_util.tree_flatten_with_path(state)
+    return {jax.tree_util.keystr(path): np.asarray(leaf) for path, leaf in flat}
+
+
+def save_model(path: str | os.PathLike, config: LADConfig, state: LADState) -> None:
+    """Write ``config`` and ``state`` to ``path`` (``.npz``), atomically.
+
+    Raises:
+        TypeError: if ``config``/``state`` are not a :class:`LADConfig`/:class:`LADState`.
+    """
+    if not isinstance(config, LADConfig):
+        raise TypeError(f"config: expected ladjax.policy.LADConfig, got {type(config).__name__}")
+    if not isinstance(state, LADState):
+        raise TypeError(f"state: expected ladjax.policy.LADState, got {type(state).__name__}")
+    if np.ndim(state.w_h) != 0:
+        raise ValueError("state: expected one (unbatched) model; save a sweep's models one by one")
+    arrays = _leaves(state)
+    header = {
+        "format": FORMAT,
+        "version": FORMAT_VERSION,
+        "ladjax": __version__,
+        "dtype": np.asarray(state.w_h).dtype.name,
+        "config": _config_to_json(config),
+    }
+    arrays["__header__"] = np.frombuffer(json.dumps(header).encode(), np.uint8)
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".ladjax-", suffix=".npz.tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, **arrays)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def load_model(path: str | os.PathLike) -> tuple[LADConfig, LADState]:
+    """Read a model written by :func:`save_model`: ``(config, state)``.
+
+    Raises:
+        FileNotFoundError: if the file does not exist.
+        ValueError: if the file is truncated, not a ladjax model, of a newer format version,
+            or its arrays do not match the structure its config implies (the message names
+            the first mismatching leaf).
+    """
+    path = os.fspath(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except FileNotFoundError:
+        raise
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as err:
+        raise ValueError(
+            f"{path}: not a readable ladjax model file (truncated or foreign): {err}"
+        ) from err
+    if "__header__" not in data:
+        raise ValueError(f"{path}: not a ladjax model file (no header)")
+    try:
+        header = json.loads(bytes(data.pop("__header__")).decode())
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise ValueError(f"{path}: corrupt header in model file") from err
+    if header.get("format") != FORMAT:
+        raise ValueError(f"{path}: not a ladjax model file (format {header.get('format')!r})")
+    if int(header.get("version", -1)) > FORMAT_VERSION:
+        raise ValueError(
+            f"{path}: model format version {header['version']} is newer than this ladjax "
+            f"supports ({FORMAT_VERSION}); upgrade ladjax"
+        )
+    try:
+        config = _config_from_json(header["config"])
+    except (KeyError, TypeError, ValueError) as err:
+        raise ValueError(f"{path}: the model's config cannot be read: {err}") from err
+    template = init(config, config.params(np.dtype(header["dtype"])))
+    flat, treedef = jax.tree_util.tree_flatten_with_path(template)
+    leaves = []
+    for key_path, ref in flat:
+        name = jax.tree_util.keystr(key_path)
+        if name not in data:
+            raise ValueError(f"{path}: model file lacks the state leaf {name}")
+        got = data[name]
+        if got.shape != np.shape(ref) or got.dtype != np.asarray(ref).dtype:
+            raise ValueError(
+                f"{path}: state leaf {name}: expected {np.asarray(ref).dtype}"
+                f"{tuple(np.shape(ref))} for this config, got {got.dtype}{got.shape}"
+            )
+        leaves.append(jax.numpy.asarray(got))
+    return config, jax.tree_util.tree_unflatten(treedef, leaves)

@@ -1,0 +1,294 @@
+"""The LAD model and its shared-control policy: one pure ``step`` (paper §3, §4.3, eq. 1).
+
+A :class:`LADState` holds the window buffer, the When-to-Help probit-classifier mixture and the
+How-to-Help regressor mixture over ``(a_x, a_theta)``. :func:`step` pushes one observation,
+predicts ``p(h = 1 | x)`` and the assistive action, decides whether to assist and which command
+goes to the actuators, and, when a :class:`~ladjax.data.Label` is given, learns from it
+(*after* predicting, so outputs are prequential). The same function runs in simulation,
+replay (``lax.scan``), sweeps (``vmap``) and on live hardware.
+
+Policy (DESIGN §3.5): assist iff both mixtures have at least one expert and
+``p(h = 1 | x) > W_h`` (strictly: far from all data ``p = 0.5``), and the input was finite.
+The assistive command is the regressor's mean; otherwise the user's command passes through.
+A command that is not finite is replaced by zero velocity (the chair stops).
+
+Learning: the classifier learns from every labelled sample (target ``+1`` if ``h`` else
+``-1``), the regressor only when ``h = 1`` (target ``a``). A non-finite observation is held
+by the window buffer and *not* learned from; a non-finite label is skipped by the experts.
+Both are counted.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax.scipy.special import log_ndtr, ndtr
+from jaxtyping import Array, Bool, Float, Int
+
+from ladjax.data.types import Label, Observation, features
+from ladjax.data.validate import validate_label, validate_observation
+from ladjax.data.window import WindowState, window_init, window_push
+from ladjax.mixture import MixtureState
+from ladjax.policy.config import LADConfig, LADParams
+from ladjax.policy.experts import mixtures
+
+
+class LADState(NamedTuple):
+    """Fixed-shape state of a LAD model.
+
+    Attributes:
+        window: the ``(tau, d)`` window buffer of feature vectors.
+        when: the When-to-Help classifier mixture.
+        how: the How-to-Help regressor mixture.
+        w_h: ``()`` traced assistance threshold.
+        n_steps: ``()`` int32, observations pushed.
+        n_labelled: ``()`` int32, labelled samples learned from (the classifier's schedule).
+        n_help: ``()`` int32, labelled samples with ``h = 1`` learned from (the regressor's).
+        n_invalid: ``()`` int32, non-finite observations (held, not learned from).
+
+    The four counters depend only on the observations and labels, never on hyper-parameters,
+    so a sweep can keep them unbatched (see :func:`ladjax.policy.sweep`), which keeps the
+    experts' SNGD and rebuild schedules real branches under ``vmap``.
+    """
+
+    window: WindowState
+    when: MixtureState
+    how: MixtureState
+    w_h: Float[Array, ""]
+    n_steps: Int[Array, ""]
+    n_labelled: Int[Array, ""]
+    n_help: Int[Array, ""]
+    n_invalid: Int[Array, ""]
+
+
+class PolicyOutput(NamedTuple):
+    """What one step returns besides the new state (predictions made *before* learning).
+
+    Attributes:
+        p_help: ``()`` ``p(h = 1 | x)`` from the When-to-Help mixture (0.5 far from all data).
+        help_score: ``()`` the probit argument ``z``, ``p_help = Phi(z)`` (for stable logs).
+        assist: ``()`` bool, the policy takes over.
+        action: ``(2,)`` assistive command ``(a_x [m/s], a_theta [rad/s])``, the regressor mean.
+        action_var: ``()`` latent variance ``V[f(x)]`` of the action, (m/s)^2 / (rad/s)^2.
+        action_noise: ``()`` the regressor's noise variance ``sigma_n^2`` (same units).
+        command: ``(2,)`` the command for the actuators: ``action`` when assisting, else the
+            user's command; zero velocity if that is not finite.
+        n_experts_when, n_experts_how: ``()`` int32, experts in use in each mixture.
+        valid: ``()`` bool, the observation was finite.
+    """
+
+    p_help: Float[Array, ""]
+    help_score: Float[Array, ""]
+    assist: Bool[Array, ""]
+    action: Float[Array, " 2"]
+    action_var: Float[Array, ""]
+    action_noise: Float[Array, ""]
+    command: Float[Array, " 2"]
+    n_experts_when: Int[Array, ""]
+    n_experts_how: Int[Array, ""]
+    valid: Bool[Array, ""]
+
+
+def init(config: LADConfig, params: LADParams | None = None) -> LADState:
+    """An untrained model: an empty window and two mixtures with no expert.
+
+    Args:
+        config: the static configuration.
+        params: the traced hyper-parameters (default ``config.params()``).
+    """
+    if params is None:
+        params = config.params()
+    if not isinstance(params, LADParams):
+        raise TypeError(f"params: expected ladjax.policy.LADParams, got {type(params).__name__}")
+    when, how = mixtures(config)
+    dtype = params.w_h.dtype
+    zero = jnp.zeros((), jnp.int32)
+    return LADState(
+        window=window_init(config.tau, config.dim, dtype),
+        when=when.init(params.when, w_gen=params.w_gen_when),
+        how=how.init(params.how, w_gen=params.w_gen_how),
+        w_h=jnp.asarray(params.w_h, dtype),
+        n_steps=zero,
+        n_labelled=zero,
+        n_help=zero,
+        n_invalid=zero,
+    )
+
+
+def _check_obs(config: LADConfig, obs) -> Observation:
+    obs = validate_observation(obs, batch_shape=())
+    if (obs.assistant is not None) != config.with_assistant:
+        want = "an AssistantState" if config.with_assistant else "None"
+        raise ValueError(
+            f"observation.assistant: this model has with_assistant={config.with_assistant}, "
+            f"so expected {want}"
+        )
+    return obs
+
+
+def predict(config: LADConfig, state: LADState, window) -> PolicyOutput:
+    """The policy's prediction at a ``(tau, d)`` window, without the user's command.
+
+    ``command`` is the assistive action where ``assist`` and zero otherwise; :func:`step`
+    fills in the user's command. Pure prediction: no state changes.
+    """
+    when, how = mixtures(config)
+    pw = when.predict(state.when, window)
+    ph = how.predict(state.how, window)
+    z = pw.mean[0] / jnp.sqrt(pw.var + pw.noise)
+    p = ndtr(z)
+    n_when = jnp.sum(state.when.active.astype(jnp.int32))
+    n_how = jnp.sum(state.how.active.astype(jnp.int32))
+    assist = (n_when > 0) & (n_how > 0) & (p > state.w_h)
+    return PolicyOutput(
+        p_help=p,
+        help_score=z,
+        assist=assist,
+        action=ph.mean,
+        action_var=ph.var,
+        action_noise=ph.noise,
+        command=jnp.where(assist, ph.mean, 0.0),
+        n_experts_when=n_when,
+        n_experts_how=n_how,
+        valid=jnp.asarray(True),
+    )
+
+
+def step(
+    config: LADConfig, state: LADState, obs: Observation, label: Label | None = None
+) -> tuple[LADState, PolicyOutput]:
+    """Push one observation, predict and act; learn from ``label`` when given.
+
+    Args:
+        config: static configuration (bind it with :func:`lad` or ``functools.partial``).
+        state: the model state.
+        obs: one :class:`~ladjax.data.Observation` (unbatched; ``vmap`` for batches).
+        label: optional :class:`~ladjax.data.Label` of this step (``h``: ``()``; ``a``: ``(2,)``).
+            ``None`` and a label compile separately (at most two programs per config).
+
+    Returns:
+        ``(new_state, output)``; ``output`` comes from the state *before* learning.
+
+    Raises:
+        TypeError / ValueError: (at trace time) for a mis-typed or mis-shaped field, naming it.
+    """
+    obs = _check_obs(config, obs)
+    dtype = state.w_h.dtype
+    u = features(obs).astype(dtype)
+    window, win = window_push(state.window, u)
+    x = win.window
+
+    out = predict(config, state, x)
+    assist = out.assist & win.valid
+    user = obs.user.command.astype(dtype)
+    command = jnp.where(assist, out.action, user)
+    command = jnp.where(jnp.all(jnp.isfinite(command)), command, 0.0)
+    out = out._replace(assist=assist, command=command, valid=win.valid)
+
+    when_state, how_state = state.when, state.how
+    n_labelled, n_help = state.n_labelled, state.n_help
+    if label is not None:
+        label = validate_label(label, batch_shape=())
+        when, how = mixtures(config)
+        h = jnp.asarray(label.h) > 0
+        a = label.a.astype(dtype)
+        # A held (non-finite) input is not learned from: a NaN target makes the experts skip.
+        y = jnp.where(win.valid, jnp.where(h, 1.0, -1.0), jnp.nan).astype(dtype)
+        when_state, _ = when.update(state.when, x, y, step=state.n_labelled)
+        learn_how = h & win.valid
+        how_state = jax.lax.cond(
+            learn_how,
+            lambda s: how.update(s, x, a, step=state.n_help)[0],
+            lambda s: s,
+            state.how,
+        )
+        n_labelled = n_labelled + win.valid.astype(jnp.int32)
+        n_help = n_help + learn_how.astype(jnp.int32)
+
+    new = LADState(
+        window=window,
+        when=when_state,
+        how=how_state,
+        w_h=state.w_h,
+        n_steps=state.n_steps + 1,
+        n_labelled=n_labelled,
+        n_help=n_help,
+        n_invalid=state.n_invalid + (~win.valid).astype(jnp.int32),
+    )
+    return new, out
+
+
+def log_likelihood(output: PolicyOutput, label: Label) -> Float[Array, ...]:
+    """Evaluation log-likelihood of paper eq. 1 for one (or a batch of) step(s), in nats.
+
+    ``[h = 0] log(1 - p) + [h = 1] (log p + log N(a; mu, V + sigma_n^2))`` with the Gaussian
+    a product over ``(a_x, a_theta)``; ``p``, ``mu``, ``V`` from ``output`` (prequential).
+    """
+    h = jnp.asarray(label.h) > 0
+    var = (output.action_var + output.action_noise)[..., None]
+    resid = label.a - output.action
+    log_gauss = jnp.sum(-0.5 * (resid**2 / var + jnp.log(2 * jnp.pi * var)), axis=-1)
+    z = output.help_score
+    return jnp.where(h, log_ndtr(z) + log_gauss, log_ndtr(-z))
+
+
+def count_experts(state: LADState) -> tuple[Int[Array, ""], Int[Array, ""]]:
+    """``(when, how)``: experts in use in each mixture."""
+    return (
+        jnp.sum(state.when.active.astype(jnp.int32), axis=-1),
+        jnp.sum(state.how.active.astype(jnp.int32), axis=-1),
+    )
+
+
+class LADModel(NamedTuple):
+    """A LAD model bound to its static config: pure functions over :class:`LADState`.
+
+    - ``init(params=None) -> LADState``
+    - ``step(state, obs, label=None) -> (LADState, PolicyOutput)``, jitted (one program
+      without labels, one with)
+    - ``predict(state, window) -> PolicyOutput`` (jitted)
+    - ``params(dtype=None, **overrides) -> LADParams``
+
+    Example::
+
+        model = ladjax.policy.lad()                      # Table 1 defaults
+        state = model.init()
+        state, out = model.step(state, obs, label)      # learn while demonstrating
+        state, out = model.step(state, obs)             # assist: out.command, out.assist
+    """
+
+    config: LADConfig
+    init: Callable
+    step: Callable
+    predict: Callable
+    params: Callable
+
+
+def lad(config: LADConfig | None = None, **changes) -> LADModel:
+    """A :class:`LADModel` for ``config`` (default Table 1), with fields changed by
+    ``changes`` as in :meth:`LADConfig.replace` (``lad(k_max=10, adapt=False)``)."""
+    config = LADConfig() if config is None else config
+    if not isinstance(config, LADConfig):
+        raise TypeError(f"config: expected ladjax.policy.LADConfig, got {type(config).__name__}")
+    if changes:
+        config = config.replace(**changes)
+    jitted = jax.jit(functools.partial(step, config))
+
+    @functools.wraps(step)
+    def bound_step(state, obs, label=None):
+        # Always pass three arguments: ``step(s, o)`` and ``step(s, o, None)`` share a program.
+        return jitted(state, obs, label)
+
+    bound_step.jitted = jitted
+    bound_step._cache_size = jitted._cache_size
+    return LADModel(
+        config=config,
+        init=functools.partial(init, config),
+        step=bound_step,
+        predict=jax.jit(functools.partial(predict, config)),
+        params=config.params,
+    )

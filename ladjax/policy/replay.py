@@ -1,0 +1,82 @@
+"""Replay demonstrations through the LAD step inside ``lax.scan``.
+
+Prequential mode (``learn=True``) predicts each step, then learns from its label, so the
+outputs are honest online predictions; test mode (``learn=False``) only predicts. Several
+demonstrations (a leading batch axis on the :class:`~ladjax.data.Demonstration`) are replayed
+one after another into the same model, with the window buffer emptied at the start of each
+(a demonstration is a new drive). Padded steps (``mask == False``) leave the state unchanged.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+
+from ladjax.data.demonstration import Demonstration
+from ladjax.data.window import window_init
+from ladjax.policy.config import LADConfig
+from ladjax.policy.model import LADState, PolicyOutput, step
+
+
+def _select(keep, new, old):
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(keep, a, b), new, old)
+
+
+def _as_batch(demo: Demonstration) -> Demonstration:
+    if not isinstance(demo, Demonstration):
+        raise TypeError(f"demo: expected ladjax.data.Demonstration, got {type(demo).__name__}")
+    if len(demo.batch_shape) > 1:
+        raise ValueError(
+            f"demo: expected one demonstration (T,) or a sequence of them (N, T), "
+            f"got batch shape {demo.batch_shape}"
+        )
+    if not demo.batch_shape:
+        demo = jax.tree_util.tree_map(lambda x: x[None], demo)
+    return demo
+
+
+def _scan_demos(step_fn, state, demo: Demonstration, learn: bool, tau: int, dim: int):
+    """Run ``step_fn(state, obs, label_or_None)`` over ``(N, T)`` demos (time inside)."""
+
+    def one_step(s, t):
+        obs, label, m = t
+        new, out = step_fn(s, obs, label if learn else None)
+        return _select(m, new, s), out
+
+    def one_demo(s, d):
+        s = s._replace(window=window_init(tau, dim, s.window.buffer.dtype))
+        return jax.lax.scan(one_step, s, (d.observation, d.label, d.mask))
+
+    xs = Demonstration(demo.observation, demo.label, demo.mask, demo.time)
+    return jax.lax.scan(one_demo, state, xs)
+
+
+@functools.partial(jax.jit, static_argnames=("config", "learn"))
+def _replay(config, state, demo, learn):
+    fn = functools.partial(step, config)
+    return _scan_demos(fn, state, demo, learn, config.tau, config.dim)
+
+
+def replay(
+    config: LADConfig, state: LADState, demo: Demonstration, *, learn: bool = True
+) -> tuple[LADState, PolicyOutput]:
+    """Replay one demonstration ``(T,)`` or several ``(N, T)`` in order.
+
+    Args:
+        config: the model's static config.
+        state: the model state to start from.
+        demo: the demonstration arrays (its observations must match ``config``'s features).
+        learn: prequential (predict, then learn from the label) or test mode (predict only).
+
+    Returns:
+        ``(final_state, outputs)``, the outputs' leaves with leading ``(N, T)`` (``(T,)`` for
+        an unbatched ``demo``). One compile per (config, demo shape, learn).
+    """
+    batch = _as_batch(demo)
+    single = not demo.batch_shape
+    final, out = _replay(config, state, batch, learn)
+    if single:
+        out = jax.tree_util.tree_map(lambda x: x[0], out)
+    return final, out

@@ -1,0 +1,295 @@
+"""Hyper-parameter sweeps: ``vmap`` over configurations, sharded across devices.
+
+A sweep replays the same demonstrations through ``C`` models that differ only in traced
+hyper-parameters (:class:`~ladjax.policy.LADParams` with a leading ``C`` axis): prequentially
+over the training demonstrations, then in test mode over the test demonstrations, and scores
+every configuration inside the same program (only the metrics leave the device).
+
+**Devices.** The configuration axis is sharded over ``devices`` (default: all of
+``jax.devices()``; one CPU, one GPU or many) with a 1-D :class:`jax.sharding.Mesh`; ``C`` is
+padded up to a multiple of the device count. On several hosts, call
+``jax.distributed.initialize()`` in every process first: ``jax.devices()`` then lists every
+host's devices and the same call shards over all of them (each process must pass the same
+arguments). To test sharding on one machine, force host devices before JAX starts:
+``XLA_FLAGS=--xla_force_host_platform_device_count=4``.
+
+**Schedules.** The models' counters and window buffer depend only on the (shared)
+demonstrations, so they stay unbatched inside the ``vmap``; the experts' SNGD/rebuild
+predicate is then a real branch rather than a select that would run every rebuild on every
+step.
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+import json
+import os
+from collections.abc import Iterable, Mapping, Sequence
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from ladjax.data.demonstration import Demonstration
+from ladjax.policy import metrics
+from ladjax.policy.config import LADConfig, LADParams
+from ladjax.policy.model import LADState, PolicyOutput, init, log_likelihood, step
+from ladjax.policy.replay import _as_batch, _scan_demos
+
+# Which parts of a LADState carry the configuration axis (the rest depends only on the data).
+STATE_AXES = LADState(
+    window=None, when=0, how=0, w_h=0, n_steps=None, n_labelled=None, n_help=None, n_invalid=None
+)
+
+METRICS = (
+    "auc_train",
+    "auc_test",
+    "rmse_test",
+    "nlpd_test",
+    "loglik_test",
+    "precision_test",
+    "recall_test",
+    "experts_when",
+    "experts_how",
+)
+
+
+def grid(
+    config: LADConfig, *, dtype=None, **axes: Iterable[float]
+) -> tuple[LADParams, dict[str, np.ndarray]]:
+    """The Cartesian product of value lists as batched :class:`LADParams`.
+
+    Args:
+        config: the base config (values not swept come from it).
+        dtype: float dtype of the parameters.
+        **axes: ``name=[values...]`` with names as in :meth:`LADConfig.replace`
+            (``w_h``, ``eps``, ``rho``, ``when_w_gen``, ``how_l_user``, ``when_amplitude`` ...).
+
+    Returns:
+        ``(params, values)``: ``params`` with a leading ``C = prod(len(v))`` axis, and
+        ``values[name]`` the ``(C,)`` setting of each configuration (the table's columns).
+    """
+    names = list(axes)
+    lists = [list(np.atleast_1d(np.asarray(axes[n], dtype=float))) for n in names]
+    for n, v in zip(names, lists, strict=True):
+        if not v:
+            raise ValueError(f"{n}: expected at least one value to sweep")
+    combos = list(itertools.product(*lists)) if names else [()]
+    one = [config.params(dtype, **dict(zip(names, c, strict=True))) for c in combos]
+    params = jax.tree_util.tree_map(lambda *leaves: jnp.stack(leaves), *one)
+    values = {n: np.asarray([c[i] for c in combos]) for i, n in enumerate(names)}
+    return params, values
+
+
+def batched_init(config: LADConfig, params: LADParams) -> LADState:
+    """``C`` untrained models for batched ``params`` (window and counters unbatched)."""
+    states = jax.vmap(functools.partial(init, config))(params)
+    one = init(config, jax.tree_util.tree_map(lambda x: x[0], params))
+    return states._replace(
+        window=one.window,
+        n_steps=one.n_steps,
+        n_labelled=one.n_labelled,
+        n_help=one.n_help,
+        n_invalid=one.n_invalid,
+    )
+
+
+def batched_step(config: LADConfig):
+    """``step`` vmapped over configurations sharing one observation stream:
+    ``(states, obs, label) -> (states, outputs)`` with states laid out as :data:`STATE_AXES`."""
+    return jax.vmap(
+        functools.partial(step, config),
+        in_axes=(STATE_AXES, None, None),
+        out_axes=(STATE_AXES, 0),
+    )
+
+
+def _flat(x, n_lead=2):
+    """``(N, T, C, ...)`` -> ``(C, N*T, ...)``."""
+    x = jnp.moveaxis(x, 2, 0)
+    return x.reshape(x.shape[0], -1, *x.shape[n_lead + 1 :])
+
+
+def _score(out: PolicyOutput, demo: Demonstration) -> dict:
+    p = _flat(out.p_help)
+    mask = demo.mask.reshape(-1)
+    h = demo.label.h.reshape(-1)
+    a = demo.label.a.reshape(-1, 2)
+    help_mask = mask & h
+    var = _flat(out.action_var) + _flat(out.action_noise)
+    action = _flat(out.action)
+    scored = PolicyOutput(
+        p_help=p,
+        help_score=_flat(out.help_score),
+        assist=None,
+        action=action,
+        action_var=_flat(out.action_var),
+        action_noise=_flat(out.action_noise),
+        command=None,
+        n_experts_when=None,
+        n_experts_how=None,
+        valid=None,
+    )
+    ll = jax.vmap(log_likelihood, in_axes=(0, None))(scored, type(demo.label)(h=h, a=a))
+    prec, rec = jax.vmap(metrics.precision_recall, in_axes=(0, None, None))(
+        _flat(out.assist), h, mask
+    )
+    return {
+        "auc": jax.vmap(metrics.auc, in_axes=(0, None, None))(p, h, mask),
+        "rmse": jax.vmap(metrics.rmse, in_axes=(0, None, None))(action, a, help_mask),
+        "nlpd": jax.vmap(metrics.nlpd, in_axes=(0, 0, None, None))(action, var, a, help_mask),
+        "loglik": jnp.sum(jnp.where(mask, ll, 0.0), axis=1) / jnp.maximum(jnp.sum(mask), 1),
+        "precision": prec,
+        "recall": rec,
+    }
+
+
+def _keep(out: PolicyOutput) -> PolicyOutput:
+    """Drop the outputs a sweep does not score (they would only cost memory)."""
+    zero = jnp.zeros((), jnp.int32)
+    return out._replace(command=zero, n_experts_when=zero, n_experts_how=zero, valid=zero)
+
+
+@functools.partial(jax.jit, static_argnames=("config",))
+def _sweep(config: LADConfig, params: LADParams, train: Demonstration, test: Demonstration):
+    vstep = batched_step(config)
+
+    def fn(s, obs, label):
+        s, out = vstep(s, obs, label)
+        return s, _keep(out)
+
+    states = batched_init(config, params)
+    states, out_train = _scan_demos(fn, states, train, True, config.tau, config.dim)
+    tr = _score(out_train, train)
+    result = {"auc_train": tr["auc"]}
+    if test is not None:
+        _, out_test = _scan_demos(fn, states, test, False, config.tau, config.dim)
+        te = _score(out_test, test)
+        result.update({f"{k}_test": v for k, v in te.items()})
+    n_when = jnp.sum(states.when.active, axis=-1).astype(jnp.int32)
+    n_how = jnp.sum(states.how.active, axis=-1).astype(jnp.int32)
+    result.update(experts_when=n_when, experts_how=n_how)
+    return result
+
+
+class SweepResult(NamedTuple):
+    """A sweep's table: one row per configuration.
+
+    Attributes:
+        values: ``name -> (C,)`` the swept settings.
+        metrics: ``name -> (C,)`` or ``(C, 2)`` (per output ``(a_x, a_theta)``): ``auc_train``
+            (prequential over the training demonstrations), ``auc_test``, ``rmse_test`` and
+            ``nlpd_test`` (How-to-Help over test steps with ``h = 1``), ``loglik_test``
+            (mean eq. 1 log-likelihood, nats/step), ``precision_test``/``recall_test`` of the
+            assist decision against ``h``, ``experts_when``/``experts_how`` after training.
+    """
+
+    values: dict[str, np.ndarray]
+    metrics: dict[str, np.ndarray]
+
+    @property
+    def n_configs(self) -> int:
+        return len(next(iter(self.metrics.values())))
+
+    def rows(self) -> list[dict[str, float | list[float]]]:
+        """One dict per configuration (JSON-ready)."""
+        out = []
+        for i in range(self.n_configs):
+            row = {k: float(v[i]) for k, v in self.values.items()}
+            for k, v in self.metrics.items():
+                x = np.asarray(v[i])
+                row[k] = x.tolist() if x.ndim else float(x)
+            out.append(row)
+        return out
+
+    def table(self, sort_by: str | None = "auc_test", top: int | None = 10) -> str:
+        """A plain-text table, best ``top`` rows by ``sort_by`` (descending) first."""
+        rows = self.rows()
+        if sort_by is not None and sort_by in self.metrics:
+            rows.sort(key=lambda r: -np.nan_to_num(np.mean(r[sort_by]), nan=-np.inf))
+        rows = rows[:top] if top else rows
+        cols = list(self.values) + [k for k in METRICS if k in self.metrics]
+
+        def fmt(v):
+            if isinstance(v, list):
+                return "/".join(f"{x:.3g}" for x in v)
+            return f"{v:.4g}"
+
+        cells = [[fmt(r[c]) for c in cols] for r in rows]
+        widths = [max(len(c), *(len(x[i]) for x in cells)) for i, c in enumerate(cols)]
+        lines = ["  ".join(c.rjust(w) for c, w in zip(cols, widths, strict=True))]
+        lines += ["  ".join(x.rjust(w) for x, w in zip(r, widths, strict=True)) for r in cells]
+        return "\n".join(lines)
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the rows as JSON (``.json``) or CSV (any other suffix)."""
+        path = os.fspath(path)
+        rows = self.rows()
+        if path.endswith(".json"):
+            with open(path, "w") as f:
+                json.dump(rows, f, indent=1)
+            return
+        keys = list(rows[0]) if rows else []
+        with open(path, "w") as f:
+            f.write(",".join(keys) + "\n")
+            for r in rows:
+                f.write(",".join(str(r[k]).replace(",", " ") for k in keys) + "\n")
+
+
+def _mesh(devices: Sequence[jax.Device] | None) -> Mesh:
+    devices = list(jax.devices() if devices is None else devices)
+    if not devices:
+        raise ValueError("devices: expected at least one jax.Device")
+    return Mesh(np.asarray(devices), ("config",))
+
+
+def sweep(
+    config: LADConfig,
+    params: LADParams,
+    train: Demonstration,
+    test: Demonstration | None = None,
+    *,
+    values: Mapping[str, np.ndarray] | None = None,
+    devices: Sequence[jax.Device] | None = None,
+) -> SweepResult:
+    """Replay ``train`` (prequential) then ``test`` (predict only) through ``C`` models.
+
+    Args:
+        config: the static config shared by every configuration.
+        params: :class:`LADParams` with a leading ``C`` axis (see :func:`grid`).
+        train: training demonstrations, ``(T,)`` or ``(N, T)`` (replayed in order).
+        test: optional test demonstrations, scored with the trained models.
+        values: the swept settings for the table (from :func:`grid`).
+        devices: devices to shard the ``C`` axis over (default all).
+
+    Returns:
+        A :class:`SweepResult` with one row per configuration.
+    """
+    if not isinstance(params, LADParams):
+        raise TypeError(f"params: expected batched ladjax.policy.LADParams, got {type(params)}")
+    c = int(np.shape(params.w_h)[0]) if np.ndim(params.w_h) == 1 else -1
+    if c < 1:
+        raise ValueError(
+            f"params: expected a leading configuration axis (C,) on every leaf, e.g. from "
+            f"ladjax.policy.grid; w_h has shape {np.shape(params.w_h)}"
+        )
+    train = _as_batch(train)
+    test = None if test is None else _as_batch(test)
+    mesh = _mesh(devices)
+    n_dev = mesh.devices.size
+    padded = -(-c // n_dev) * n_dev
+    if padded != c:  # repeat the last configuration; its rows are dropped below
+        params = jax.tree_util.tree_map(
+            lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], padded - c, axis=0)]), params
+        )
+    shard = NamedSharding(mesh, PartitionSpec("config"))
+    rep = NamedSharding(mesh, PartitionSpec())
+    params = jax.device_put(params, shard)
+    train = jax.device_put(train, rep)
+    test = None if test is None else jax.device_put(test, rep)
+    out = _sweep(config, params, train, test)
+    got = {k: np.asarray(v)[:c] for k, v in out.items()}
+    return SweepResult(values=dict(values or {}), metrics=got)

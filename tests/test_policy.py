@@ -1,0 +1,372 @@
+"""LAD model and shared-control policy (paper §3, §4.3, eq. 1; DESIGN §3.5)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import compile_count
+
+from ladjax import data, policy
+from ladjax.data import EnvironmentState, Label, Observation, UserState
+from ladjax.policy.replay import _scan_demos
+
+SMALL = dict(capacity=12, k_max=4, tau=5)
+
+
+def _obs(i=0, dtype=np.float32, laser=None):
+    r = np.random.default_rng(i)
+    return Observation(
+        UserState(r.normal(size=2).astype(dtype), r.normal(size=2).astype(dtype)),
+        EnvironmentState(
+            (r.uniform(0.5, 4, size=15) if laser is None else np.full(15, laser)).astype(dtype)
+        ),
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Config
+# ---------------------------------------------------------------------------------------------
+def test_config_defaults_are_table_1():
+    c = policy.LADConfig()
+    assert (c.capacity, c.tau, c.k_max, c.rho, c.w_h, c.eps) == (50, 10, 50, 1.01, 0.5, 1e-3)
+    w, h = c.when, c.how
+    assert (w.l_user, w.l_assistant, w.l_environment) == (1.0, 1.0, 2.0)
+    assert (h.l_user, h.l_assistant, h.l_environment) == (0.1, 0.1, 2.0)
+    assert (w.amplitude, w.noise, w.w_gen) == (0.1, 0.1, 0.4)
+    assert (h.amplitude, h.noise, h.w_gen) == (0.05, 0.01, 0.3)
+    p = c.params(jnp.float64)
+    ls = np.exp(np.asarray(p.when.kernel.log_lengthscale))
+    np.testing.assert_allclose(ls, [1.0] * 4 + [2.0] * 15)
+    np.testing.assert_allclose(np.exp(np.asarray(p.how.kernel.log_lengthscale))[:4], 0.1)
+    assert c.dim == 19 and policy.LADConfig(with_assistant=True).dim == 21
+
+
+@pytest.mark.parametrize(
+    "changes, match",
+    [
+        (dict(k_max=0), "k_max"),
+        (dict(w_h=1.5), "w_h"),
+        (dict(eps=-1.0), "eps"),
+        (dict(when_w_gen=2.0), "w_gen"),
+        (dict(how_l_user=-0.1), "l_user"),
+        (dict(rebuild="magic"), "rebuild"),
+    ],
+)
+def test_config_rejects_bad_values_naming_the_field(changes, match):
+    with pytest.raises(ValueError, match=match):
+        policy.LADConfig().replace(**changes)
+
+
+# ---------------------------------------------------------------------------------------------
+# The step: decisions, boundary checks, compile counts
+# ---------------------------------------------------------------------------------------------
+def test_before_any_label_and_far_from_data_the_policy_does_not_assist():
+    model = policy.lad(**SMALL)
+    state = model.init(model.params(jnp.float32))
+    for i in range(3):
+        state, out = model.step(state, _obs(i))
+        assert not bool(out.assist)
+        np.testing.assert_array_equal(out.command, _obs(i).user.command)
+        assert float(out.p_help) == 0.5
+    # Learn "always help" on a small region, then probe far from it.
+    for i in range(40):
+        state, out = model.step(state, _obs(i % 4), Label(h=np.True_, a=np.ones(2, np.float32)))
+    _, near = model.step(state, _obs(1))
+    assert bool(near.assist) and float(near.p_help) > 0.5
+    fresh = state._replace(window=model.init(model.params(jnp.float32)).window)
+    far = _obs(99, laser=60.0)  # all ranges 60 m, training saw <= 4 m
+    _, out = model.step(fresh, far)
+    assert float(out.p_help) == 0.5
+    assert not bool(out.assist)
+    np.testing.assert_array_equal(out.command, far.user.command)
+
+
+def test_assist_requires_both_mixtures():
+    model = policy.lad(**SMALL)
+    state = model.init(model.params(jnp.float32))
+    for i in range(20):  # h = 0 only: the regressor never gets an expert
+        state, _ = model.step(state, _obs(i % 3), Label(h=np.False_, a=np.zeros(2, np.float32)))
+    state = state._replace(w_h=jnp.asarray(0.0, jnp.float32))  # any p > 0 would assist
+    _, out = model.step(state, _obs(1))
+    assert int(out.n_experts_when) >= 1 and int(out.n_experts_how) == 0
+    assert not bool(out.assist)
+
+
+def test_step_compiles_at_most_twice_and_never_after():
+    model = policy.lad(**SMALL)
+    state = model.init(model.params(jnp.float32))
+    for i in range(6):
+        label = Label(h=np.bool_(i % 2), a=np.full(2, 0.1 * i, np.float32)) if i % 3 else None
+        state, _ = model.step(state, _obs(i), label)
+    assert compile_count(model.step) == 2
+    state = state._replace(w_h=jnp.asarray(0.7, jnp.float32))  # traced: no recompile
+    for i in range(4):
+        state, _ = model.step(state, _obs(i), Label(h=np.True_, a=np.ones(2, np.float32)))
+        state, _ = model.step(state, _obs(i))
+    assert compile_count(model.step) == 2
+
+
+@pytest.mark.parametrize(
+    "bad, match",
+    [
+        (lambda o: o._replace(user=o.user._replace(velocity=np.zeros(3))), "user.velocity"),
+        (lambda o: o._replace(user=o.user._replace(command=None)), "user.command"),
+        (lambda o: o._replace(environment=EnvironmentState(np.zeros(14))), "environment.laser"),
+        (lambda o: o._replace(environment=None), "observation.environment"),
+        (lambda o: {"user": o.user}, "observation"),
+        (lambda o: o._replace(user=o.user._replace(velocity=np.zeros((2, 2)))), "user.velocity"),
+    ],
+)
+def test_bad_observations_are_rejected_naming_the_field(bad, match):
+    model = policy.lad(**SMALL)
+    state = model.init()
+    with pytest.raises((ValueError, TypeError), match=match):
+        model.step(state, bad(_obs()))
+
+
+def test_bad_labels_and_assistant_mismatch_are_rejected():
+    model = policy.lad(**SMALL)
+    state = model.init()
+    with pytest.raises(ValueError, match="label.a"):
+        model.step(state, _obs(), Label(h=np.True_, a=np.zeros(3)))
+    o = _obs()
+    with pytest.raises(ValueError, match="observation.assistant"):
+        model.step(state, o._replace(assistant=data.AssistantState(np.zeros(2, np.float32))))
+
+
+def test_non_finite_inputs_are_held_not_learned_and_never_corrupt_the_model():
+    model = policy.lad(**SMALL)
+    state = model.init(model.params(jnp.float32))
+    lab = Label(h=np.True_, a=np.ones(2, np.float32))
+    for i in range(8):
+        state, _ = model.step(state, _obs(i % 2), lab)
+    bad = _obs(0)._replace(environment=EnvironmentState(np.full(15, np.nan, np.float32)))
+    nan_cmd = _obs(0)._replace(user=UserState(np.zeros(2, np.float32), np.full(2, np.nan)))
+    s1, out = model.step(state, bad, lab)
+    assert not bool(out.valid) and not bool(out.assist)
+    assert int(s1.n_invalid) == 1 and int(s1.n_labelled) == int(state.n_labelled)
+    # Nothing was learned: same BVs, same predictions; the skip is counted by the expert.
+    np.testing.assert_array_equal(s1.when.experts.gp.size, state.when.experts.gp.size)
+    assert int(s1.when.experts.gp.n_skipped.sum()) == int(state.when.experts.gp.n_skipped.sum()) + 1
+    for probe in range(3):
+        w = np.random.default_rng(probe).normal(size=(SMALL["tau"], 19)).astype(np.float32)
+        a, b = model.predict(s1, w), model.predict(state, w)
+        np.testing.assert_array_equal(a.p_help, b.p_help)
+        np.testing.assert_array_equal(a.action, b.action)
+    s2, out = model.step(s1, nan_cmd)
+    assert np.all(np.isfinite(np.asarray(out.command))), "a NaN command must become a stop"
+    s3, _ = model.step(s2, _obs(1), Label(h=np.True_, a=np.full(2, np.nan, np.float32)))
+    assert all(np.isfinite(np.asarray(v)).all() for v in jax.tree.leaves(s3.how.experts))
+    assert int(s3.how.experts.gp.n_skipped.sum()) >= 1
+
+
+def test_log_likelihood_is_equation_1():
+    out = policy.PolicyOutput(
+        p_help=None,
+        help_score=jnp.asarray([0.3, -1.2]),
+        assist=None,
+        action=jnp.asarray([[0.1, -0.2], [0.0, 0.5]]),
+        action_var=jnp.asarray([0.02, 0.03]),
+        action_noise=jnp.asarray([0.01, 0.01]),
+        command=None,
+        n_experts_when=None,
+        n_experts_how=None,
+        valid=None,
+    )
+    lab = Label(h=jnp.asarray([True, False]), a=jnp.asarray([[0.2, -0.1], [9.0, 9.0]]))
+    from scipy.stats import norm
+
+    p = norm.cdf(0.3)
+    want0 = (
+        np.log(p) + norm.logpdf(0.2, 0.1, np.sqrt(0.03)) + norm.logpdf(-0.1, -0.2, np.sqrt(0.03))
+    )
+    want1 = np.log(1 - norm.cdf(-1.2))
+    np.testing.assert_allclose(policy.log_likelihood(out, lab), [want0, want1], rtol=1e-10)
+
+
+# ---------------------------------------------------------------------------------------------
+# The synthetic assistance task
+# ---------------------------------------------------------------------------------------------
+def test_synthetic_assistance_task_auc_and_rmse_after_one_pass():
+    """Train on one pass (prequential), then test on a fresh pass of the same task. The action
+    noise std 0.1 is the one Table 1's How-to-Help noise variance (0.01) assumes."""
+    noise = 0.1
+    train, _ = data.assistance_task(2500, action_noise_std=noise, seed=0)
+    test, _ = data.assistance_task(1000, action_noise_std=noise, seed=1)
+    cfg = policy.LADConfig()  # Table 1, adaptive experts, float32
+    state = policy.init(cfg, cfg.params(jnp.float32))
+    state, pre = policy.replay(cfg, state, train)
+    _, out = policy.replay(cfg, state, test, learn=False)
+    h = np.asarray(test.label.h)
+    a_uc = float(policy.auc(out.p_help, h))
+    rmse = np.asarray(policy.rmse(out.action, test.label.a, h))
+    pre_auc = float(policy.auc(pre.p_help, train.label.h))
+    n_when, n_how = (int(v) for v in policy.count_experts(state))
+    print(f"test AUC {a_uc:.4f} (prequential {pre_auc:.4f}); RMSE {rmse}; experts {n_when}/{n_how}")
+    assert a_uc >= 0.95
+    assert np.all(rmse <= 1.5 * noise), rmse
+    assert n_when >= 2
+    prec, rec = policy.precision_recall(out.assist, h)
+    assert float(prec) > 0.9 and float(rec) > 0.9
+    assert all(np.isfinite(np.asarray(v)).all() for v in jax.tree.leaves(state))
+
+
+# ---------------------------------------------------------------------------------------------
+# Sweeps
+# ---------------------------------------------------------------------------------------------
+def _sweep_case():
+    train, _ = data.assistance_task(150, seed=3)
+    test, _ = data.assistance_task(80, seed=4)
+    train2, _ = data.assistance_task(150, seed=5)
+    trains = data.stack_demonstrations([train, train2])
+    cfg = policy.LADConfig(**SMALL)
+    params, values = policy.grid(
+        cfg,
+        dtype=jnp.float64,
+        w_h=[0.3, 0.5, 0.7, 0.9],
+        when_w_gen=[0.2, 0.4, 0.6, 0.8],
+        how_amplitude=[0.02, 0.05],
+        eps=[1e-3, 1e-2],
+    )
+    return cfg, params, values, trains, test
+
+
+def test_vmapped_sweep_equals_separate_runs():
+    cfg, params, values, trains, test = _sweep_case()
+    assert params.w_h.shape == (64,)
+    res = policy.sweep(cfg, params, trains, test, values=values)
+    # the final states of the batched scan equal those of 64 single replays
+    states = policy.batched_init(cfg, params)
+    assert states.n_labelled.shape == ()  # the schedule counter stays unbatched
+    fn = jax.jit(
+        lambda s, d: _scan_demos(policy.batched_step(cfg), s, d, True, cfg.tau, cfg.dim)[0]
+    )
+    batched = fn(states, trains)
+    for i in range(64):
+        p = jax.tree_util.tree_map(lambda x, i=i: x[i], params)
+        s, out = policy.replay(cfg, policy.init(cfg, p), trains)
+        _, o2 = policy.replay(cfg, s, test, learn=False)
+        for a, b in zip(
+            jax.tree.leaves((s.when, s.how)),
+            jax.tree.leaves((batched.when, batched.how)),
+            strict=True,
+        ):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b)[i], rtol=1e-9, atol=1e-12)
+        h_tr = trains.label.h.reshape(-1)
+        want = {
+            "auc_train": policy.auc(out.p_help.reshape(-1), h_tr),
+            "auc_test": policy.auc(o2.p_help, test.label.h),
+            "rmse_test": policy.rmse(o2.action, test.label.a, test.label.h),
+        }
+        for k, v in want.items():
+            np.testing.assert_allclose(res.metrics[k][i], np.asarray(v), rtol=1e-9, err_msg=k)
+    assert res.n_configs == 64
+    table = res.table(top=5)
+    assert "auc_test" in table and len(table.splitlines()) == 6
+
+
+def test_sweep_sharded_over_four_host_devices_equals_unsharded(tmp_path):
+    script = textwrap.dedent(
+        """
+        import jax, numpy as np
+        jax.config.update("jax_enable_x64", True)
+        import sys; sys.path.insert(0, "tests")
+        from test_policy import _sweep_case
+        from ladjax import policy
+        assert len(jax.devices()) == 4, jax.devices()
+        cfg, params, values, trains, test = _sweep_case()
+        params = jax.tree_util.tree_map(lambda x: x[:30], params)  # not a multiple of 4
+        a = policy.sweep(cfg, params, trains, test, devices=jax.devices())
+        b = policy.sweep(cfg, params, trains, test, devices=jax.devices()[:1])
+        for k in a.metrics:
+            np.testing.assert_allclose(a.metrics[k], b.metrics[k], rtol=1e-9, err_msg=k)
+        print("OK", a.n_configs)
+        """
+    )
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4")
+    env["JAX_PLATFORMS"] = "cpu"
+    r = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=900
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "OK 30" in r.stdout
+
+
+def test_sweep_rejects_unbatched_params():
+    cfg = policy.LADConfig(**SMALL)
+    demo, _ = data.assistance_task(20)
+    with pytest.raises(ValueError, match="leading configuration axis"):
+        policy.sweep(cfg, cfg.params(), demo)
+
+
+# ---------------------------------------------------------------------------------------------
+# Save / load
+# ---------------------------------------------------------------------------------------------
+def _trained():
+    cfg = policy.LADConfig(**SMALL)
+    demo, _ = data.assistance_task(120, seed=2)
+    state, _ = policy.replay(cfg, policy.init(cfg, cfg.params(jnp.float32)), demo)
+    return cfg, state
+
+
+def test_save_load_round_trip_in_a_fresh_process(tmp_path):
+    cfg, state = _trained()
+    path = tmp_path / "model.npz"
+    policy.save_model(path, cfg, state)
+    probe, _ = data.assistance_task(40, seed=9)
+    _, out = policy.replay(cfg, state, probe, learn=False)
+    np.save(tmp_path / "expected.npy", np.asarray(out.p_help))
+    np.save(tmp_path / "expected_action.npy", np.asarray(out.action))
+    script = textwrap.dedent(
+        f"""
+        import numpy as np
+        from ladjax import data, policy
+        cfg, state = policy.load_model({str(path)!r})
+        probe, _ = data.assistance_task(40, seed=9)
+        _, out = policy.replay(cfg, state, probe, learn=False)
+        want = np.load({str(tmp_path / "expected.npy")!r})
+        want_a = np.load({str(tmp_path / "expected_action.npy")!r})
+        np.testing.assert_array_equal(np.asarray(out.p_help), want)
+        np.testing.assert_array_equal(np.asarray(out.action), want_a)
+        print("OK")
+        """
+    )
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    cfg2, state2 = policy.load_model(path)
+    assert cfg2 == cfg
+    for a, b in zip(jax.tree.leaves(state), jax.tree.leaves(state2), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_truncated_foreign_and_mismatched_model_files_give_clear_errors(tmp_path):
+    cfg, state = _trained()
+    path = tmp_path / "model.npz"
+    policy.save_model(path, cfg, state)
+    blob = path.read_bytes()
+    (tmp_path / "cut.npz").write_bytes(blob[: len(blob) // 2])
+    with pytest.raises(ValueError, match="truncated or foreign"):
+        policy.load_model(tmp_path / "cut.npz")
+    np.savez(tmp_path / "other.npz", x=np.zeros(3))
+    with pytest.raises(ValueError, match="not a ladjax model"):
+        policy.load_model(tmp_path / "other.npz")
+    demo_file = tmp_path / "demo.npz"
+    data.save_demonstrations(demo_file, data.assistance_task(10)[0])
+    with pytest.raises(ValueError, match="not a ladjax model"):
+        policy.load_model(demo_file)
+    with pytest.raises(FileNotFoundError):
+        policy.load_model(tmp_path / "missing.npz")
+    with np.load(path) as z:
+        arrays = dict(z)
+    key = next(k for k in arrays if "bv_sum" in k)
+    arrays[key] = np.zeros(7, np.float32)
+    np.savez(tmp_path / "bad.npz", **arrays)
+    with pytest.raises(ValueError, match="bv_sum"):
+        policy.load_model(tmp_path / "bad.npz")
