@@ -280,13 +280,26 @@ def route(
 
     With no active expert the index is 0 and every distance is ``inf``.
     """
-    x = check_window(expert.config, x, state.bv_sum.dtype)
-    d = _distances(expert, state, _kernel_rows(expert, state, x))
+    _, d = kernel_rows(config, expert, state, x)
     return jnp.argmin(d).astype(jnp.int32), d
 
 
+def kernel_rows(
+    config: MixtureConfig, expert: _Expert, state: MixtureState, x
+) -> tuple[Float[Array, "K M"], Float[Array, " K"]]:
+    """``(k_x, d)``: unit-variance kernel rows ``kappa_k(b_j, x)`` (0 on inactive slots) and
+    the eq. 7 distances, for window ``x``. The ``O(K_max x capacity)`` part of routing;
+    :func:`predict` and :func:`update` accept it as ``rows=`` so that predicting and then
+    learning at the same window on the same state computes it once. A non-finite window
+    reads as zeros (its update is skipped anyway)."""
+    x = check_window(expert.config, x, state.bv_sum.dtype)
+    x = jnp.where(jnp.all(jnp.isfinite(x)), x, 0.0)
+    k_x = _kernel_rows(expert, state, x)
+    return k_x, _distances(expert, state, k_x)
+
+
 def update(
-    config: MixtureConfig, expert: _Expert, state: MixtureState, x, y, *, step=None
+    config: MixtureConfig, expert: _Expert, state: MixtureState, x, y, *, step=None, rows=None
 ) -> tuple[MixtureState, MixtureInfo]:
     """Route one sample and update one expert (or spawn one seeded with it).
 
@@ -296,6 +309,7 @@ def update(
         y: the expert's target (regressor ``(p,)``/scalar; classifier label, ``> 0`` positive).
         step: optional *unbatched* int scalar shared by all configurations (see
             :meth:`ladjax.sogp.OIESGP.update`); passed to the updated expert.
+        rows: optional ``kernel_rows(state, x)`` computed beforehand (same state, same ``x``).
     """
     cfg = expert.config
     dtype = state.bv_sum.dtype
@@ -304,8 +318,7 @@ def update(
     ok = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(y_n))
     x_safe = jnp.where(ok, x, 0.0)
 
-    k_x = _kernel_rows(expert, state, x_safe)
-    d = _distances(expert, state, k_x)
+    k_x, d = kernel_rows(config, expert, state, x_safe) if rows is None else rows
     n_active = jnp.sum(state.active.astype(jnp.int32))
     close = jnp.any(state.active & (jnp.exp(-d) >= state.w_gen))
     spawn = ok & (n_active < config.k_max) & ~close
@@ -339,15 +352,19 @@ def update(
     return new_state, info
 
 
-def predict(config: MixtureConfig, expert: _Expert, state: MixtureState, x) -> Prediction:
+def predict(
+    config: MixtureConfig, expert: _Expert, state: MixtureState, x, *, rows=None
+) -> Prediction:
     """Latent posterior at window ``x``.
 
     ``"wta"``: the nearest expert's prediction (eq. 8). ``"precision"``: over the active
     experts, ``var = 1 / sum_k 1/var_k``, ``mean = var sum_k mean_k / var_k`` and ``noise`` the
     same precision-weighted average of the experts' ``sigma_n^2``. With no active expert both
-    give the prior of an untouched expert.
+    give the prior of an untouched expert. ``rows``: optional precomputed
+    ``kernel_rows(state, x)``.
     """
-    k, _ = route(config, expert, state, x)
+    _, d = kernel_rows(config, expert, state, x) if rows is None else rows
+    k = jnp.argmin(d).astype(jnp.int32)
     if config.combine == "wta":
         return expert.predict(_take(state.experts, k), x)
     preds = jax.vmap(expert.predict, in_axes=(0, None))(state.experts, x)
@@ -367,6 +384,8 @@ class OnlineMixture(NamedTuple):
     - ``update(state, x, y, *, step=None) -> (MixtureState, MixtureInfo)``
     - ``predict(state, x) -> Prediction`` (``ladjax.sogp.probability`` for a classifier)
     - ``route(state, x) -> (expert index, (K,) distances)``
+    - ``kernel_rows(state, x) -> ((K, M) rows, (K,) distances)``, reusable by ``predict`` and
+      ``update`` through ``rows=``
     - ``params(**values)``: the expert's validated hyper-parameters.
     - ``bv_sums(state) -> (K,)``: every ``S_k`` recomputed from scratch (for checks).
     """
@@ -377,6 +396,7 @@ class OnlineMixture(NamedTuple):
     update: Callable
     predict: Callable
     route: Callable
+    kernel_rows: Callable
     params: Callable
     bv_sums: Callable
 
@@ -412,6 +432,7 @@ def mixture(learner, k_max: int = 50, *, combine: Combine = "wta") -> OnlineMixt
         update=functools.partial(update, config, expert),
         predict=functools.partial(predict, config, expert),
         route=functools.partial(route, config, expert),
+        kernel_rows=functools.partial(kernel_rows, config, expert),
         params=learner.params,
         bv_sums=functools.partial(_bv_sums, expert),
     )

@@ -130,15 +130,17 @@ def _check_obs(config: LADConfig, obs) -> Observation:
     return obs
 
 
-def predict(config: LADConfig, state: LADState, window) -> PolicyOutput:
+def predict(config: LADConfig, state: LADState, window, *, rows=None) -> PolicyOutput:
     """The policy's prediction at a ``(tau, d)`` window, without the user's command.
 
     ``command`` is the assistive action where ``assist`` and zero otherwise; :func:`step`
-    fills in the user's command. Pure prediction: no state changes.
+    fills in the user's command. Pure prediction: no state changes. ``rows``: optional
+    ``(when, how)`` mixture kernel rows at ``window`` (``OnlineMixture.kernel_rows``).
     """
     when, how = mixtures(config)
-    pw = when.predict(state.when, window)
-    ph = how.predict(state.how, window)
+    rw, rh = (None, None) if rows is None else rows
+    pw = when.predict(state.when, window, rows=rw)
+    ph = how.predict(state.how, window, rows=rh)
     z = pw.mean[0] / jnp.sqrt(pw.var + pw.noise)
     p = ndtr(z)
     n_when = jnp.sum(state.when.active.astype(jnp.int32))
@@ -182,7 +184,11 @@ def step(
     window, win = window_push(state.window, u)
     x = win.window
 
-    out = predict(config, state, x)
+    when, how = mixtures(config)
+    # Routing costs O(K_max x capacity) kernel evaluations per mixture: do it once per step
+    # and share it between the prediction and the update (same state, same window).
+    rows = (when.kernel_rows(state.when, x), how.kernel_rows(state.how, x))
+    out = predict(config, state, x, rows=rows)
     assist = out.assist & win.valid
     user = obs.user.command.astype(dtype)
     command = jnp.where(assist, out.action, user)
@@ -193,16 +199,15 @@ def step(
     n_labelled, n_help = state.n_labelled, state.n_help
     if label is not None:
         label = validate_label(label, batch_shape=())
-        when, how = mixtures(config)
         h = jnp.asarray(label.h) > 0
         a = label.a.astype(dtype)
         # A held (non-finite) input is not learned from: a NaN target makes the experts skip.
         y = jnp.where(win.valid, jnp.where(h, 1.0, -1.0), jnp.nan).astype(dtype)
-        when_state, _ = when.update(state.when, x, y, step=state.n_labelled)
+        when_state, _ = when.update(state.when, x, y, step=state.n_labelled, rows=rows[0])
         learn_how = h & win.valid
         how_state = jax.lax.cond(
             learn_how,
-            lambda s: how.update(s, x, a, step=state.n_help)[0],
+            lambda s: how.update(s, x, a, step=state.n_help, rows=rows[1])[0],
             lambda s: s,
             state.how,
         )

@@ -26,6 +26,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from ladjax.sogp.config import SOGPConfig, SOGPParams
@@ -123,7 +124,7 @@ def _check_params(config: SOGPConfig, params: SOGPParams) -> None:
     leaves = jax.tree_util.tree_leaves(params)
     if not all(isinstance(x, jax.core.Tracer) for x in leaves):
         concrete = [x for x in leaves if not isinstance(x, jax.core.Tracer)]
-        if not all(bool(jnp.all(jnp.isfinite(x))) for x in concrete):
+        if not all(np.all(np.isfinite(np.asarray(x))) for x in concrete):  # numpy: no staging
             raise ValueError("params: every log hyper-parameter and eps must be finite")
         if float(params.eps) < 0:
             raise ValueError(f"params.eps: must be >= 0, got {float(params.eps)}")

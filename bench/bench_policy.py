@@ -1,0 +1,226 @@
+"""LAD step latency, replay throughput and sweep throughput. Writes JSON.
+
+Paper settings: d = 19, tau = 10, capacity 50, float32, Table 1 hyper-parameters, adaptive
+(OIESGP) experts. Figures:
+
+- ``latency``: wall-clock time of one jitted ``step`` call (dispatch included) with **every
+  expert slot filled** (``K_max`` experts of ``capacity`` BVs in both mixtures), while
+  learning (labels with ``h = 1``, so both mixtures update and their SNGD/rebuild schedules
+  fire every ``opt_interval`` labelled samples) and while assisting (no label); p50/p90/p99/max
+  over ``--calls`` calls. Targets (issue): p50 <= 1 ms and p99 <= 3 ms at K_max = 50,
+  p50 <= 0.5 ms at K_max = 10.
+- ``replay``: steps/s of ``ladjax.policy.replay`` (prequential, inside ``lax.scan``).
+- ``sweep``: configuration-steps/s of ``ladjax.policy.sweep`` over ``C`` configurations on
+  the default device (target on one GPU: >= 1e6 at K_max = 10).
+
+Usage::
+
+    python bench/bench_policy.py --pin-cpu 0 --out bench/results/policy_cpu.json
+    python bench/bench_policy.py --skip-latency --skip-replay --sweep 1024 4096 \\
+        --out bench/results/policy_gpu.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+if "--pin-cpu" in sys.argv:  # must happen before JAX starts its threads
+    os.sched_setaffinity(0, {int(sys.argv[sys.argv.index("--pin-cpu") + 1])})
+
+import gc
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from common import machine_info, summarize, write_json
+
+from ladjax import data, policy
+from ladjax.data import EnvironmentState, Label, Observation, UserState
+from ladjax.mixture.ome import _adapt
+from ladjax.policy.experts import mixtures
+
+
+def _centres(cfg, seed=0):
+    r = np.random.default_rng(seed)
+    return r.uniform(0.5, 4.0, size=(cfg.k_max, cfg.dim))
+
+
+def _fill(cfg, mix, params, w_gen, centres, targets_fn, seed):
+    """A mixture with ``K_max`` experts, each holding ``capacity`` BVs near its own centre."""
+    r = np.random.default_rng(seed)
+    k, m = cfg.k_max, cfg.capacity
+    n = m + 10
+    xs = centres[:, None, None, :] + 0.3 * r.normal(size=(k, n, cfg.tau, cfg.dim))
+    xs = jnp.asarray(xs, jnp.float32)
+    ys = jnp.asarray(targets_fn(r, (k, n)), jnp.float32)
+    expert = _adapt(mix.expert)
+
+    def one(x, y):
+        def body(s, xy):
+            return expert.update(s, xy[0], xy[1], None)[0], None
+
+        return jax.lax.scan(body, expert.init(params), (x, y))[0]
+
+    experts = jax.jit(jax.vmap(one))(xs, ys)
+    size = np.asarray(expert.gp(experts).size)
+    state = mix.init(params, w_gen=w_gen)
+    state = state._replace(
+        experts=experts,
+        active=jnp.ones(k, bool),
+        usage=jnp.full(k, n, jnp.int32),
+        n_seen=jnp.asarray(k * n, jnp.int32),
+    )
+    return state._replace(bv_sum=mix.bv_sums(state)), int(size.min())
+
+
+def filled_state(cfg, params):
+    when, how = mixtures(cfg)
+    c = _centres(cfg)
+    s0 = policy.init(cfg, params)
+    ws, wmin = _fill(
+        cfg, when, params.when, params.w_gen_when, c, lambda r, s: r.choice([-1.0, 1.0], s), 1
+    )
+    hs, hmin = _fill(
+        cfg, how, params.how, params.w_gen_how, c, lambda r, s: r.normal(0, 0.3, s + (2,)), 2
+    )
+    return s0._replace(when=ws, how=hs), min(wmin, hmin)
+
+
+def _obs_stream(cfg, n, seed=3):
+    r = np.random.default_rng(seed)
+    c = _centres(cfg)
+    which = r.integers(0, cfg.k_max, size=n)
+    feats = (c[which] + 0.3 * r.normal(size=(n, cfg.dim))).astype(np.float32)
+    obs = [Observation(UserState(f[0:2], f[2:4]), EnvironmentState(f[4:19])) for f in feats]
+    labels = [Label(h=np.bool_(True), a=r.normal(0, 0.3, 2).astype(np.float32)) for _ in range(n)]
+    return obs, labels
+
+
+def latency(k_max: int, calls: int) -> dict:
+    cfg = policy.LADConfig(k_max=k_max)
+    model = policy.lad(cfg)
+    params = model.params(jnp.float32)
+    state, min_size = filled_state(cfg, params)
+    obs, labels = _obs_stream(cfg, calls + 50)
+    # compile both programs
+    for i in range(5):
+        state, out = model.step(state, obs[i], labels[i])
+        state, out = model.step(state, obs[i])
+    jax.block_until_ready(out)
+    result = {"k_max": k_max, "capacity": cfg.capacity, "min_expert_size": min_size}
+    gc.collect()
+    for mode in ("learn", "assist"):
+        times = []
+        for i in range(calls):
+            lab = labels[i] if mode == "learn" else None
+            t0 = time.perf_counter()
+            new, out = model.step(state, obs[i], lab)
+            jax.block_until_ready(out)
+            jax.block_until_ready(new)
+            times.append(time.perf_counter() - t0)
+            state = new
+        t = np.asarray(times) * 1e3
+        result[mode] = {
+            "calls": calls,
+            "p50_ms": float(np.percentile(t, 50)),
+            "p90_ms": float(np.percentile(t, 90)),
+            "p99_ms": float(np.percentile(t, 99)),
+            "max_ms": float(t.max()),
+            "mean_ms": float(t.mean()),
+        }
+        print(
+            f"K_max={k_max} {mode}: "
+            + ", ".join(f"{k} {v:.3f}" for k, v in result[mode].items() if k != "calls")
+        )
+    n_when, n_how = policy.count_experts(state)
+    result["experts_after"] = [int(n_when), int(n_how)]
+    return result
+
+
+def replay_throughput(k_max: int, n_steps: int, repeats: int) -> dict:
+    cfg = policy.LADConfig(k_max=k_max)
+    demo, _ = data.assistance_task(n_steps, seed=0)
+    params = cfg.params(jnp.float32)
+    state, _ = filled_state(cfg, params)
+    jax.block_until_ready(policy.replay(cfg, state, demo))
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(policy.replay(cfg, state, demo))
+        times.append(time.perf_counter() - t0)
+    s = summarize(times)
+    out = {"k_max": k_max, "n_steps": n_steps, "seconds": s, "steps_per_s": n_steps / s["median"]}
+    print(f"replay K_max={k_max}: {out['steps_per_s']:.0f} steps/s")
+    return out
+
+
+def sweep_throughput(k_max: int, n_configs: int, n_steps: int, n_demos: int, repeats: int):
+    cfg = policy.LADConfig(k_max=k_max)
+    demos = data.stack_demonstrations(
+        [data.assistance_task(n_steps, seed=s)[0] for s in range(n_demos)]
+    )
+    test = data.assistance_task(n_steps, seed=99)[0]
+    w = np.linspace(0.2, 0.8, n_configs)
+    params, values = policy.grid(cfg, dtype=jnp.float32, when_w_gen=w)
+    t0 = time.perf_counter()
+    policy.sweep(cfg, params, demos, test, values=values)
+    compile_s = time.perf_counter() - t0
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        res = policy.sweep(cfg, params, demos, test, values=values)
+        times.append(time.perf_counter() - t0)
+    s = summarize(times)
+    steps = n_configs * n_steps * (n_demos + 1)
+    out = {
+        "k_max": k_max,
+        "configs": n_configs,
+        "steps_per_config": n_steps * (n_demos + 1),
+        "first_call_s": compile_s,
+        "seconds": s,
+        "config_steps_per_s": steps / s["median"],
+        "median_auc_test": float(np.nanmedian(res.metrics["auc_test"])),
+        "devices": [str(d) for d in jax.devices()],
+    }
+    print(f"sweep K_max={k_max} C={n_configs}: {out['config_steps_per_s']:.3g} config-steps/s")
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--k-max", type=int, nargs="*", default=[10, 50])
+    ap.add_argument("--calls", type=int, default=2000)
+    ap.add_argument("--replay-steps", type=int, default=2000)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--sweep", type=int, nargs="*", default=[], help="configuration counts")
+    ap.add_argument("--sweep-steps", type=int, default=300, help="steps per demonstration")
+    ap.add_argument("--sweep-demos", type=int, default=3, help="training demonstrations")
+    ap.add_argument("--skip-latency", action="store_true")
+    ap.add_argument("--skip-replay", action="store_true")
+    ap.add_argument("--pin-cpu", type=int, default=None, help="run on this one CPU core")
+    ap.add_argument("--out", default="bench/results/policy.json")
+    args = ap.parse_args()
+
+    result = {"machine": machine_info(), "pinned_cpu": args.pin_cpu, "dtype": "float32"}
+    if not args.skip_latency:
+        result["latency"] = [latency(k, args.calls) for k in args.k_max]
+    if not args.skip_replay:
+        result["replay"] = [
+            replay_throughput(k, args.replay_steps, args.repeats) for k in args.k_max
+        ]
+    if args.sweep:
+        result["sweep"] = [
+            sweep_throughput(k, c, args.sweep_steps, args.sweep_demos, args.repeats)
+            for k in args.k_max
+            for c in args.sweep
+        ]
+    write_json(args.out, result)
+
+
+if __name__ == "__main__":
+    main()
