@@ -84,9 +84,11 @@ def filled_state(cfg, params):
         cfg, when, params.when, params.w_gen_when, c, lambda r, s: r.choice([-1.0, 1.0], s), 1
     )
     hs, hmin = _fill(
-        cfg, how, params.how, params.w_gen_how, c, lambda r, s: r.normal(0, 0.3, s + (2,)), 2
+        cfg, how, params.how, params.w_gen_how, c, lambda r, s: r.normal(0, 0.3, (*s, 2)), 2
     )
-    return s0._replace(when=ws, how=hs), min(wmin, hmin)
+    state = s0._replace(when=ws, how=hs)
+    # own buffers for every leaf (some alias params), so the state can be donated
+    return jax.tree_util.tree_map(lambda a: jnp.array(a, copy=True), state), min(wmin, hmin)
 
 
 def _obs_stream(cfg, n, seed=3):
@@ -99,9 +101,9 @@ def _obs_stream(cfg, n, seed=3):
     return obs, labels
 
 
-def latency(k_max: int, calls: int) -> dict:
+def latency(k_max: int, calls: int, donate: bool = True) -> dict:
     cfg = policy.LADConfig(k_max=k_max)
-    model = policy.lad(cfg)
+    model = policy.lad(cfg, donate=donate)
     params = model.params(jnp.float32)
     state, min_size = filled_state(cfg, params)
     obs, labels = _obs_stream(cfg, calls + 50)
@@ -110,7 +112,12 @@ def latency(k_max: int, calls: int) -> dict:
         state, out = model.step(state, obs[i], labels[i])
         state, out = model.step(state, obs[i])
     jax.block_until_ready(out)
-    result = {"k_max": k_max, "capacity": cfg.capacity, "min_expert_size": min_size}
+    result = {
+        "k_max": k_max,
+        "capacity": cfg.capacity,
+        "min_expert_size": min_size,
+        "donate": donate,
+    }
     gc.collect()
     for mode in ("learn", "assist"):
         times = []
@@ -208,7 +215,9 @@ def main() -> None:
 
     result = {"machine": machine_info(), "pinned_cpu": args.pin_cpu, "dtype": "float32"}
     if not args.skip_latency:
-        result["latency"] = [latency(k, args.calls) for k in args.k_max]
+        result["latency"] = [
+            latency(k, args.calls, donate) for k in args.k_max for donate in (True, False)
+        ]
     if not args.skip_replay:
         result["replay"] = [
             replay_throughput(k, args.replay_steps, args.repeats) for k in args.k_max

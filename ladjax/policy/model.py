@@ -107,7 +107,7 @@ def init(config: LADConfig, params: LADParams | None = None) -> LADState:
     when, how = mixtures(config)
     dtype = params.w_h.dtype
     zero = jnp.zeros((), jnp.int32)
-    return LADState(
+    state = LADState(
         window=window_init(config.tau, config.dim, dtype),
         when=when.init(params.when, w_gen=params.w_gen_when),
         how=how.init(params.how, w_gen=params.w_gen_how),
@@ -117,6 +117,9 @@ def init(config: LADConfig, params: LADParams | None = None) -> LADState:
         n_help=zero,
         n_invalid=zero,
     )
+    # Every leaf gets its own buffer (the inits above share zeros and identities), so the
+    # state can be donated to a jitted step.
+    return jax.tree_util.tree_map(lambda a: jnp.array(a, copy=True), state)
 
 
 def _check_obs(config: LADConfig, obs) -> Observation:
@@ -273,15 +276,22 @@ class LADModel(NamedTuple):
     params: Callable
 
 
-def lad(config: LADConfig | None = None, **changes) -> LADModel:
+def lad(config: LADConfig | None = None, *, donate: bool = False, **changes) -> LADModel:
     """A :class:`LADModel` for ``config`` (default Table 1), with fields changed by
-    ``changes`` as in :meth:`LADConfig.replace` (``lad(k_max=10, adapt=False)``)."""
+    ``changes`` as in :meth:`LADConfig.replace` (``lad(k_max=10, adapt=False)``).
+
+    Args:
+        donate: let ``step`` reuse the input state's buffers for the new state (the input
+            state is invalid after the call: always carry on with the returned one). Without
+            it every call copies the whole state (MBs at ``K_max = 50``), which dominates the
+            latency of a live loop; with it a step only writes what changed.
+    """
     config = LADConfig() if config is None else config
     if not isinstance(config, LADConfig):
         raise TypeError(f"config: expected ladjax.policy.LADConfig, got {type(config).__name__}")
     if changes:
         config = config.replace(**changes)
-    jitted = jax.jit(functools.partial(step, config))
+    jitted = jax.jit(functools.partial(step, config), donate_argnums=(0,) if donate else ())
 
     @functools.wraps(step)
     def bound_step(state, obs, label=None):
