@@ -1,0 +1,113 @@
+"""Weak and strong scaling of a sharded LAD sweep over the available devices. Writes JSON.
+
+For each device count ``n`` in ``--devices`` (default: 1, 2, 4, ... up to all of
+``jax.devices()``), ``ladjax.policy.sweep`` shards the configuration axis over the first
+``n`` devices:
+
+- **weak scaling**: ``--per-device`` configurations per device (the issue: 4096), so the
+  work grows with ``n``; efficiency = throughput(n) / (n * throughput(1));
+- **strong scaling**: a fixed ``--strong`` configurations (sized to fit one device);
+  efficiency = time(1) / (n * time(n)).
+
+Every configuration replays ``--demos`` training demonstrations of ``--steps`` steps each
+(prequential) and one test demonstration, at the paper's settings (d = 19, tau = 10,
+capacity 50, float32) with ``--k-max`` experts. Throughput is configuration-steps/s, the
+median of ``--repeats`` timed calls after a compile call.
+
+To try it on one machine without GPUs, force host devices (the figures then only show that
+the code runs; the forced devices share the same cores)::
+
+    XLA_FLAGS=--xla_force_host_platform_device_count=4 python bench/bench_sweep_scaling.py \\
+        --per-device 8 --strong 16 --steps 30 --demos 2 --k-max 4 --out /tmp/scaling.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from common import machine_info, summarize, write_json
+
+from ladjax import data, policy
+
+
+def _demos(n_demos: int, steps: int):
+    train = data.stack_demonstrations(
+        [data.assistance_task(steps, seed=s)[0] for s in range(n_demos)]
+    )
+    test = data.assistance_task(steps, seed=1000)[0]
+    return train, test
+
+
+def _run(cfg, n_configs, devices, train, test, repeats):
+    w = np.linspace(0.2, 0.8, n_configs)
+    params, values = policy.grid(cfg, dtype=jnp.float32, when_w_gen=w)
+    t0 = time.perf_counter()
+    policy.sweep(cfg, params, train, test, values=values, devices=devices)
+    first = time.perf_counter() - t0
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        res = policy.sweep(cfg, params, train, test, values=values, devices=devices)
+        times.append(time.perf_counter() - t0)
+    s = summarize(times)
+    steps = n_configs * (train.n_steps * train.batch_shape[0] + test.n_steps)
+    return {
+        "devices": len(devices),
+        "configs": n_configs,
+        "first_call_s": first,
+        "seconds": s,
+        "config_steps_per_s": steps / s["median"],
+        "median_auc_test": float(np.nanmedian(res.metrics["auc_test"])),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--devices", type=int, nargs="*", default=None)
+    ap.add_argument("--per-device", type=int, default=4096)
+    ap.add_argument("--strong", type=int, default=4096)
+    ap.add_argument("--demos", type=int, default=10)
+    ap.add_argument("--steps", type=int, default=300)
+    ap.add_argument("--k-max", type=int, default=10)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--out", default="bench/results/sweep_scaling.json")
+    args = ap.parse_args()
+
+    all_dev = jax.devices()
+    counts = args.devices or [n for n in (1, 2, 4, 8, 16) if n <= len(all_dev)]
+    cfg = policy.LADConfig(k_max=args.k_max)
+    train, test = _demos(args.demos, args.steps)
+    weak, strong = [], []
+    for n in counts:
+        dev = all_dev[:n]
+        weak.append(_run(cfg, args.per_device * n, dev, train, test, args.repeats))
+        strong.append(_run(cfg, args.strong, dev, train, test, args.repeats))
+        print(
+            f"{n} device(s): weak {weak[-1]['config_steps_per_s']:.3g}, "
+            f"strong {strong[-1]['config_steps_per_s']:.3g} config-steps/s"
+        )
+    base_w, base_s = weak[0], strong[0]
+    for r in weak:
+        r["efficiency"] = r["config_steps_per_s"] / (r["devices"] * base_w["config_steps_per_s"])
+    for r in strong:
+        r["efficiency"] = base_s["seconds"]["median"] / (r["devices"] * r["seconds"]["median"])
+    write_json(
+        args.out,
+        {
+            "machine": machine_info(),
+            "settings": vars(args),
+            "weak": weak,
+            "strong": strong,
+            "target_weak_efficiency": 0.85,
+        },
+    )
+
+
+if __name__ == "__main__":
+    main()
