@@ -1,4 +1,4 @@
-"""Per-step cost of the online mixture of experts (CPU, float32). Writes JSON.
+"""Per-step cost of the online mixture of experts (CPU; vmapped on a GPU; float32). Writes JSON.
 
 Stream: ``K_max`` well-separated clusters (centres ``N(0, 10^2)`` per input, the windows
 ``N(centre, 1)`` around them; d = 19, tau = 10, length-scale 10), a random cluster per step, so
@@ -13,9 +13,17 @@ from the filled state, both inside one jitted ``lax.scan``; the figure is second
 - ``paper``: 10 experts x 50 BVs against 1 expert x 500 BVs (paper §4.2: 2.5 s per iteration
   for their single 500-BV model; the authors' C++ about 7.5 ms per step at 500 BVs).
 
+With ``--vmap N`` (meant for one GPU) every case advances ``N`` independent configurations
+together (``vmap`` inside ``scan``, the same stream for all, noise levels spread over
+``[0.005, 0.05]``; an unbatched step counter drives the re-factorisation schedule, so it stays
+a branch): the figures are seconds per vmapped step, per configuration-step and
+configuration-steps per second. The mixture is filled once, unbatched, then copied ``N``
+times. The JSON is rewritten after every case, so a run cut short keeps what it measured.
+
 Usage::
 
     python bench/bench_mixture.py --out bench/results/bench_mixture_cpu.json
+    python bench/bench_mixture.py --vmap 4096 --out bench/results/bench_mixture_gpu.json
     python bench/bench_mixture.py --quick --out /tmp/bench_mixture.json
     python bench/bench_mixture.py --plot-only bench/results/bench_mixture_cpu.json
 
@@ -28,6 +36,7 @@ from __future__ import annotations
 import argparse
 import functools
 import os
+import time
 
 import jax
 import jax.numpy as jnp
@@ -67,11 +76,23 @@ def stream(n: int, n_clusters: int, seed: int):
     return jnp.asarray(xs), jnp.asarray(ys)
 
 
-def measure(k_max: int, capacity: int, steps: int, repeats: int, w_gen: float = 0.5) -> dict:
+def filled_mixture(k_max: int, capacity: int, steps: int, w_gen: float):
+    """The jitted unbatched runner, the mixture and its state after the warm-up stream."""
     run, state = make_runner(k_max, capacity, w_gen)
     warm_x, warm_y = stream(max(steps, 5 * k_max * (capacity + 1)), k_max, 0)
     filled, _ = run(state, warm_x, warm_y)
-    jax.block_until_ready(filled)
+    return run, jax.block_until_ready(filled)
+
+
+def fill_stats(filled) -> dict:
+    return {
+        "experts_active": int(filled.active.sum()),
+        "mean_bvs_per_expert": float(np.mean(np.asarray(filled.experts.size)[filled.active])),
+    }
+
+
+def measure(k_max: int, capacity: int, steps: int, repeats: int, w_gen: float = 0.5) -> dict:
+    run, filled = filled_mixture(k_max, capacity, steps, w_gen)
     xs, ys = stream(steps, k_max, 1)
     fn = functools.partial(lambda: jax.block_until_ready(run(filled, xs, ys)))
     fn()  # same shapes: no recompilation
@@ -82,10 +103,98 @@ def measure(k_max: int, capacity: int, steps: int, repeats: int, w_gen: float = 
         "capacity": capacity,
         "slots": k_max * (capacity + 1),
         "steps": steps,
-        "experts_active": int(filled.active.sum()),
-        "mean_bvs_per_expert": float(np.mean(np.asarray(filled.experts.size)[filled.active])),
+        **fill_stats(filled),
         "seconds_per_step": per_step,
     }
+
+
+def measure_vmap(
+    k_max: int, capacity: int, n: int, steps: int, repeats: int, w_gen: float = 0.5
+) -> dict:
+    """``n`` configurations (noise levels) of one filled mixture, advanced together."""
+    _, filled = filled_mixture(k_max, capacity, steps, w_gen)
+    ome = mixture.mixture(sogp.regressor(capacity=capacity, tau=TAU, dim=D), k_max=k_max)
+
+    def with_noise(one, ln):
+        e = one.experts
+        p = e.params._replace(log_noise=jnp.full_like(e.params.log_noise, ln))
+        return one._replace(experts=e._replace(params=p))
+
+    log_noise = jnp.log(jnp.linspace(0.005, 0.05, n, dtype=jnp.float32))
+    states = jax.block_until_ready(jax.vmap(with_noise, in_axes=(None, 0))(filled, log_noise))
+    del filled
+
+    @jax.jit
+    def run(ss, xs, ys):
+        def body(carry, xy):
+            ss, t = carry
+            ss, _ = jax.vmap(lambda s: ome.update(s, xy[0], xy[1], step=t))(ss)
+            return (ss, t + 1), None
+
+        return jax.lax.scan(body, (ss, jnp.int32(0)), (xs, ys))[0][0]
+
+    xs, ys = stream(steps, k_max, 1)
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(run(states, xs, ys))
+    first_call_s = time.perf_counter() - t0
+    stats = fill_stats(jax.tree_util.tree_map(lambda a: a[0], out))
+    del out
+    secs = time_repeats(lambda: jax.block_until_ready(run(states, xs, ys)), repeats)
+    state_bytes = sum(a.nbytes for a in jax.tree_util.tree_leaves(states))
+    return {
+        "k_max": k_max,
+        "capacity": capacity,
+        "slots": k_max * (capacity + 1),
+        "n_configs": n,
+        "steps": steps,
+        "state_bytes": state_bytes,
+        "first_call_s": first_call_s,
+        **stats,
+        "seconds_per_vmapped_step": summarize([s / steps for s in secs]),
+        "seconds_per_config_step": summarize([s / (steps * n) for s in secs]),
+        "config_steps_per_s": summarize([steps * n / s for s in secs]),
+    }
+
+
+def main_vmap(args) -> None:
+    """The vmapped cases: a slot grid at capacity 50, then 10 x 50 against 1 x 500."""
+    n = args.vmap
+    if args.quick:
+        grid_cases, paper_cases, steps, repeats = ((1, 10), (4, 10)), ((2, 25),), 20, 2
+    else:
+        grid_cases = tuple((k, 50) for k in (1, 5, 10, 20))
+        paper_cases, steps, repeats = ((10, 50), (1, 500)), args.steps, args.repeats
+    payload = {
+        "benchmark": "mixture_vmap",
+        "dtype": "float32",
+        "dim": D,
+        "tau": TAU,
+        "n_configs": n,
+        "machine": machine_info(),
+        "grid": [],
+        "paper_comparison": [],
+        "failed": [],
+    }
+    for key, cases in (("grid", grid_cases), ("paper_comparison", paper_cases)):
+        for k, cap in cases:
+            done = [r for r in payload["grid"] if (r["k_max"], r["capacity"]) == (k, cap)]
+            try:
+                r = done[0] if done else measure_vmap(k, cap, n, steps, repeats)
+            except Exception as e:  # e.g. out of GPU memory: keep the other cases
+                payload["failed"].append({"k_max": k, "capacity": cap, "error": repr(e)[:500]})
+                print(f"vmap {n}: K_max={k} capacity={cap} FAILED: {e!r}"[:600], flush=True)
+                continue
+            payload[key].append(r)
+            print(
+                f"vmap {n}: K_max={k:3d} capacity={cap:3d} slots={r['slots']:5d} "
+                f"{1e3 * r['seconds_per_vmapped_step']['median']:.3f} ms/vmapped step, "
+                f"{1e9 * r['seconds_per_config_step']['median']:.1f} ns/config-step, "
+                f"{r['config_steps_per_s']['median'] / 1e6:.3f} M config-steps/s "
+                f"(first call {r['first_call_s']:.1f} s)",
+                flush=True,
+            )
+            write_json(args.out, payload)
+    write_json(args.out, payload)
 
 
 def plot(path: str) -> None:
@@ -132,9 +241,15 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--quick", action="store_true", help="small grid, few steps")
     ap.add_argument("--plot-only", metavar="JSON", help="only plot an existing result")
+    ap.add_argument(
+        "--vmap", type=int, default=0, metavar="N", help="vmap over N configurations (GPU)"
+    )
     args = ap.parse_args()
     if args.plot_only:
         plot(args.plot_only)
+        return
+    if args.vmap:
+        main_vmap(args)
         return
     if args.quick:
         k_maxes, capacities, steps, repeats = (1, 4), (10, 25), 100, 3

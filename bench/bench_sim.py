@@ -9,7 +9,8 @@ step ``n_substeps`` ``mj_step`` calls and 15 ``mj_ray`` calls; and ``mj_step`` a
     python bench/bench_sim.py                                  # CPU: B = 1, 64, 256, 1024
     python bench/bench_sim.py --batches 1024 8192 32768        # one GPU
 
-Writes ``bench/results/bench_sim_<platform>_<device>.json``.
+Writes ``bench/results/bench_sim_<platform>_<device>[_<tag>].json`` (``--tag`` names a variant,
+e.g. ``--substeps 1 --tag sub1``).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from pathlib import Path
 
 import jax
 import numpy as np
+from common import machine_info, summarize
 
 
 def bench_mjx(env, batch: int, n_steps: int, repeats: int) -> dict:
@@ -48,6 +50,7 @@ def bench_mjx(env, batch: int, n_steps: int, repeats: int) -> dict:
         "times_s": times,
         "control_steps_per_s": steps / best,
         "control_steps_per_s_median": steps / float(np.median(times)),
+        "control_steps_per_s_summary": summarize([steps / t for t in times]),
         "physics_steps_per_s": steps * env.config.n_substeps / best,
     }
 
@@ -100,6 +103,7 @@ def main() -> None:
     ap.add_argument("--substeps", type=int, default=None)
     ap.add_argument("--no-c", action="store_true", help="skip the MuJoCo C baseline")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
+    ap.add_argument("--tag", default="", help="suffix of the JSON file name (a variant)")
     args = ap.parse_args()
 
     from ladjax.sim import SimConfig, WheelchairEnv
@@ -122,14 +126,20 @@ def main() -> None:
         "jax": jax.__version__,
         "host": platform.node(),
         "cpu_count": __import__("os").cpu_count(),
+        "machine": machine_info(),
         "mjx": [],
     }
     import mujoco
 
     result["mujoco"] = mujoco.__version__
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    tag = f"_{args.tag}" if args.tag else ""
+    path = out / f"bench_sim_{dev.platform}_{result['device'].replace(' ', '_')}{tag}.json"
     for b in args.batches:
         r = bench_mjx(env, b, args.steps, args.repeats)
         result["mjx"].append(r)
+        path.write_text(json.dumps(result, indent=2))  # kept if a later batch fails
         print(
             f"B={b:6d}: {r['control_steps_per_s']:.3e} control steps/s "
             f"({r['physics_steps_per_s']:.3e} physics steps/s), "
@@ -146,11 +156,8 @@ def main() -> None:
             f"mj_step alone {c['mj_step_per_s']:.3e}/s",
             flush=True,
         )
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    name = f"bench_sim_{dev.platform}_{result['device'].replace(' ', '_')}.json"
-    (out / name).write_text(json.dumps(result, indent=2))
-    print(out / name)
+    path.write_text(json.dumps(result, indent=2))
+    print(path)
 
 
 if __name__ == "__main__":
