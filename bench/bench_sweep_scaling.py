@@ -87,7 +87,10 @@ def main() -> None:
     for n in counts:
         dev = all_dev[:n]
         weak.append(_run(cfg, args.per_device * n, dev, train, test, args.repeats))
-        strong.append(_run(cfg, args.strong, dev, train, test, args.repeats))
+        if args.strong == args.per_device * n:  # the same run
+            strong.append(dict(weak[-1]))
+        else:
+            strong.append(_run(cfg, args.strong, dev, train, test, args.repeats))
         print(
             f"{n} device(s): weak {weak[-1]['config_steps_per_s']:.3g}, "
             f"strong {strong[-1]['config_steps_per_s']:.3g} config-steps/s"

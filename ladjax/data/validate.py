@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ladjax._compat import Tracer
 from ladjax.data.types import (
     N_LASER,
     AssistantState,
@@ -55,7 +56,7 @@ def check_array(
     """
     if value is None:
         raise ValueError(f"{name}: missing (expected an array of shape {_fmt(trailing)} {units})")
-    if not isinstance(value, jax.Array | jax.core.Tracer):
+    if not isinstance(value, jax.Array | Tracer):
         np_value = np.asarray(value)
         if np_value.dtype.kind not in "biuf":
             raise TypeError(

@@ -39,6 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
+from ladjax._compat import is_tracer
 from ladjax.kernels import amplitude
 from ladjax.sogp.config import SOGPConfig
 from ladjax.sogp.learner import SparseOnlineGP
@@ -235,7 +236,7 @@ def init(
         params: the expert's ``SOGPParams`` (every spawned expert starts from them).
         w_gen: expert-creation threshold in ``(0, 1]`` (Table 1: 0.4 When, 0.3 How).
     """
-    if not isinstance(w_gen, jax.core.Tracer):
+    if not is_tracer(w_gen):
         w = np.asarray(w_gen, dtype=float)
         if w.shape != () or not np.isfinite(w) or not 0.0 < w <= 1.0:
             raise ValueError(

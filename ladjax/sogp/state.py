@@ -29,6 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
+from ladjax._compat import is_tracer
 from ladjax.sogp.config import SOGPConfig, SOGPParams
 
 
@@ -122,8 +123,8 @@ def _check_params(config: SOGPConfig, params: SOGPParams) -> None:
         if jnp.shape(leaf) != ():
             raise ValueError(f"params.{name}: expected a scalar, got shape {jnp.shape(leaf)}")
     leaves = jax.tree_util.tree_leaves(params)
-    if not all(isinstance(x, jax.core.Tracer) for x in leaves):
-        concrete = [x for x in leaves if not isinstance(x, jax.core.Tracer)]
+    if not all(is_tracer(x) for x in leaves):
+        concrete = [x for x in leaves if not is_tracer(x)]
         if not all(np.all(np.isfinite(np.asarray(x))) for x in concrete):  # numpy: no staging
             raise ValueError("params: every log hyper-parameter and eps must be finite")
         if float(params.eps) < 0:
