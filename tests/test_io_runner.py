@@ -1,8 +1,11 @@
-"""The real-time runner on simulated devices with an injected clock: record/replay bitwise,
-faults stop the chair within one control period, recordings stay readable, the CLI."""
+"""The real-time runner on simulated devices with an injected clock: the LAD model learns
+from the demonstrator and assists after, record/replay is bitwise, faults stop the chair
+within one control period, recordings stay readable, the CLI. Fault tests use a tiny
+stand-in step (no compile of the LAD model)."""
 
 from __future__ import annotations
 
+import gc
 import uuid
 from typing import NamedTuple
 
@@ -14,9 +17,10 @@ from click.testing import CliRunner
 
 from ladjax.data.types import features
 from ladjax.io.falcon.sim import LinkFaults
-from ladjax.io.record import haptic_samples, read_recording, replay, state_digest
-from ladjax.io.runner import RunnerConfig
+from ladjax.io.record import haptic_samples, read_recording, replay, replay_lad, state_digest
+from ladjax.io.runner import GCMonitor, LatencyStats, RunnerConfig, exercise_step, lad_model
 from ladjax.io.session import SimSessionConfig, build_sim_session, run_sim_session
+from ladjax.policy import LADConfig, LADState, load_model, save_model
 
 PERIOD = 0.01
 
@@ -85,23 +89,160 @@ def _commands(rec):
     return [(t, np.asarray(p["command"])) for t, p in rec["/chair/command"]]
 
 
-def test_record_then_replay_reproduces_the_state_bitwise(tmp_path):
-    summary, runner, _ = run_sim_session(_cfg(tmp_path), step=mean_step, state=mean_init())
-    assert summary["faults"] == [] and summary["learner_steps"] == 30
-    assert summary["demonstrated_help_steps"] > 0  # the demonstrator took over
-    rec = read_recording(tmp_path / "s.mcap")
-    assert not rec.truncated and rec.summary()["learner_steps"] == 30
-    res = replay(rec, mean_step, mean_init())
-    assert res.n_steps == 30 and res.digests_checked == 30 and res.first_mismatch is None
-    assert _bitwise_equal(res.state, runner.state)
+# A small LAD model keeps compiles to one per process; the CLI tests ask for the same one.
+# How-to-Help l_U = 0.5 rather than Table 1's 0.1: with 0.1 the regressor's action shrinks to
+# zero as soon as the chair's measured velocity leaves the demonstrated one, which in closed
+# loop stops the chair in the turn (see the README's I/O section).
+SMALL = LADConfig().replace(k_max=4, capacity=10, how_l_user=0.5)
+SMALL_CLI = ["--k-max", "4", "--capacity", "10", "--set", "how_l_user=0.5"]
+
+
+@pytest.fixture(scope="module")
+def learned(tmp_path_factory):
+    """A recorded 12 s demonstration session in which the small LAD model learns: three hard
+    right turns taken over by the demonstrator; 120 labelled samples, so SNGD steps too."""
+    path = tmp_path_factory.mktemp("lad") / "demo.mcap"
+    cfg = SimSessionConfig(
+        duration=12.0,
+        channel=f"runner-{uuid.uuid4().hex}",
+        record=str(path),
+        cycle=4.0,
+        record_devices_every=10,
+    )
+    summary, runner, _ = run_sim_session(cfg, step=lad_model(SMALL))
+    return summary, runner.state, path
+
+
+def _assert_states_equal(a, b):
+    la, lb = jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)
+    assert len(la) == len(lb)
+    for x, y in zip(la, lb, strict=True):
+        x, y = np.asarray(x), np.asarray(y)
+        assert x.dtype == y.dtype
+        np.testing.assert_array_equal(x, y)
+
+
+def test_lad_session_learns_and_replays_bitwise(learned):
+    summary, state, path = learned
+    lad = summary["lad"]
+    assert summary["faults"] == [] and summary["learner_steps"] == 120
+    assert lad["labelled_samples"] == 120 and 0 < lad["help_samples"] < 60
+    assert lad["agreement_with_demonstrator"] > 0.8  # prequential: predicted, then learned
+    assert lad["help_samples"] == summary["demonstrated_help_steps"]
+    assert lad["experts_when"] >= 1 and lad["experts_how"] >= 1
+    assert int(jnp.sum(state.when.experts.opt.n_steps)) > 0  # the experts adapted (SNGD)
+    # record, then replay through the same jitted step: every state leaf is identical
+    rec = read_recording(path)
+    res = replay_lad(rec, model=lad_model(SMALL))
+    assert res.n_steps == 120 and res.digests_checked == 120 and res.first_mismatch is None
+    _assert_states_equal(res.state, state)
     assert state_digest(res.state) == summary["state_digest"]
+    # the recorded outputs are what the step gave
+    outs = [p for _, p in rec["/policy/output"]]
+    assert [p["k"] for p in outs] == list(range(120))
+    assert [p["assist"] for p in outs] == [bool(o.assist) for o in res.outputs]
+    p_help = [float(o.p_help) for o in res.outputs]
+    np.testing.assert_array_equal([p["p_help"] for p in outs], p_help)
     # the check can fail: one changed input is caught at its step
     steps = rec.topics["/learner/step"]
-    t, p = steps[17]
-    bad = dict(p, laser=[p["laser"][0] - 0.01, *p["laser"][1:]])
-    steps[17] = (t, bad)
-    res = replay(rec, mean_step, mean_init())
-    assert res.first_mismatch == 17 and not _bitwise_equal(res.state, runner.state)
+    t, p = steps[37]
+    steps[37] = (t, dict(p, laser=[p["laser"][0] - 0.01, *p["laser"][1:]]))
+    res = replay_lad(rec, model=lad_model(SMALL))
+    assert res.first_mismatch == 37
+    with pytest.raises(AssertionError):
+        _assert_states_equal(res.state, state)
+
+
+def test_lad_model_assists_after_learning(learned, tmp_path):
+    _, state, _ = learned
+    cfg = _cfg(tmp_path, duration=8.0, mode="assist", cycle=4.0)
+    summary, runner, _chair = run_sim_session(cfg, step=lad_model(SMALL), state=state)
+    assert summary["faults"] == [] and summary["learner_steps"] == 80
+    lad = summary["lad"]
+    # no labels in assist mode: nothing more learned, but it takes over in the hard turns
+    assert lad["labelled_samples"] == 120 and lad["steps_in_model"] == 200
+    assert 0 < summary["assisted_steps"] < 40
+    rec = read_recording(tmp_path / "s.mcap")
+    outs = {p["k"]: p for _, p in rec["/policy/output"]}
+    steps = [(t, p["k"]) for t, p in rec["/learner/step"]]
+    cmds = dict(_commands(rec))
+    for t, k in steps:  # at an assisted step the chair gets the policy's command
+        if outs[k]["assist"]:
+            np.testing.assert_allclose(cmds[t], outs[k]["command"], atol=1e-3)
+    phase = np.array([t for t, _ in steps]) % cfg.cycle / cfg.cycle
+    assisted = np.array([outs[k]["assist"] for _, k in steps])
+    # the demonstrator took over from 5.5/12 to 8/12 of each cycle: so does the model, and it
+    # lets go after the turn
+    takeover = (phase > 5.5 / 12) & (phase < 8.0 / 12)
+    straight = (phase < 5.0 / 12) | (phase > 8.5 / 12)
+    assert assisted[takeover].mean() > 0.6 and not assisted[straight].any()
+    # replay needs the learned state it started from
+    with pytest.raises(ValueError, match="trained model"):
+        replay_lad(rec, model=lad_model(SMALL))
+    assert replay_lad(rec, state=state, model=lad_model(SMALL)).first_mismatch is None
+    # save, load: the same model
+    runner.save_model(tmp_path / "m.npz")
+    config, loaded = load_model(tmp_path / "m.npz")
+    assert config == SMALL
+    _assert_states_equal(loaded, runner.state)
+
+
+def test_pipelined_realtime_lad_session_replays_bitwise(tmp_path):
+    cfg = _cfg(tmp_path, duration=1.0, realtime=True)
+    assert cfg.runner.pipeline
+    summary, runner, _ = run_sim_session(cfg, step=lad_model(SMALL))
+    assert summary["learner_steps"] >= 5 and summary["pipeline"]
+    assert summary["latency"]["step"]["n"] == summary["learner_steps"]
+    assert set(summary["latency"]["overrun_causes"]) == {"stall", "late", "step", "gc", "other"}
+    assert runner._waiter is None and runner._pending is None
+    res = replay_lad(tmp_path / "s.mcap", model=lad_model(SMALL))
+    assert res.n_steps == summary["learner_steps"] and res.first_mismatch is None
+    _assert_states_equal(res.state, runner.state)
+
+
+def test_warmup_stream_takes_the_lad_steps_branches():
+    model = lad_model(SMALL)
+    s = exercise_step(model.step, model.init(), 300)
+    assert int(s.n_invalid) == 1 and int(s.n_labelled) == 300 - 6 - 1  # 6 unlabelled, 1 held
+    for mix in (s.when, s.how):
+        assert int(jnp.sum(mix.active)) >= 1
+        assert int(jnp.max(mix.experts.gp.size)) == SMALL.capacity  # an expert filled up
+        assert int(jnp.max(mix.experts.gp.n_seen)) > SMALL.capacity  # and went on: deletions
+        assert int(jnp.sum(mix.experts.opt.n_steps)) > 0  # SNGD steps and rebuilds
+
+
+def test_default_policy_is_the_table1_lad_model():
+    from ladjax.commands.run import build_model
+
+    model, state = build_model(None, None, None, None)  # what `ladjax run` uses by default
+    assert model.config == LADConfig() and state is None
+    assert build_model(None, 10, None, False)[0].config == LADConfig(k_max=10, adapt=False)
+    assert build_model(None, None, None, None, ["how_l_user=0.5", "rebuild=sites"])[
+        0
+    ].config == LADConfig().replace(how_l_user=0.5, rebuild="sites")
+    runner, chair = build_sim_session(_cfg(duration=0.1))
+    try:
+        assert runner.model is not None and runner.model.config == LADConfig()
+        assert isinstance(runner.state, LADState) and int(runner.state.n_steps) == 0
+    finally:
+        runner.close()
+        runner.link.bus.shutdown()
+        chair.bus.shutdown()
+
+
+def test_overruns_are_attributed():
+    st = LatencyStats(0.01)
+    st.note(0, 0.004, 0.0, 0.0, 0.0)  # on time: not kept
+    st.note(1, 0.012, 0.0, 0.009, 0.0)  # waiting for the step
+    st.note(2, 0.011, 0.0, 0.0, 0.003)  # a collection
+    st.note(3, 0.002, 0.015, 0.0, 0.0, t=1.0)  # woke up late
+    st.note(4, 0.030, 0.0, 0.001, 0.001)  # something else
+    st.note(5, 0.001, 0.030, 0.0, 0.0, t=2.0)  # woke up late, and so did the force loop
+    assert st.causes([2.02]) == {"stall": 1, "late": 1, "step": 1, "gc": 1, "other": 1}
+    with GCMonitor() as mon:
+        gc.collect()
+    assert mon.summary()["collections"] >= 1 and mon.total > 0
+    assert mon not in gc.callbacks
 
 
 def test_session_drives_the_chair_and_counts_nothing_bad(tmp_path):
@@ -211,19 +352,56 @@ def test_realtime_session_runs_threads_and_shuts_down():
     assert runner.haptics._thread is None  # the force loop thread has stopped
 
 
-def test_cli_run_record_replay(tmp_path):
+def test_cli_run_record_replay(learned, tmp_path):
     from ladjax.cli import main
 
-    r = CliRunner().invoke(main, ["run", "--falcon", "sim", "--can", "virtual", "--duration", "1"])
+    r = CliRunner().invoke(
+        main,
+        [
+            "run",
+            "--falcon",
+            "sim",
+            "--can",
+            "virtual",
+            "--duration",
+            "1",
+            *SMALL_CLI,
+            "--save-model",
+            str(tmp_path / "m.npz"),
+        ],
+    )
     assert r.exit_code == 0, r.output
     assert "learner steps" in r.output and "faults: none" in r.output
+    assert "LAD (K_max 4, capacity 10): 10 labelled samples" in r.output
+    assert "experts grown" in r.output and (tmp_path / "m.npz").exists()
+    # assist with the fixture's learned model
+    _, state, _ = learned
+    save_model(tmp_path / "learned.npz", SMALL, state)
+    r = CliRunner().invoke(
+        main,
+        ["run", "--mode", "assist", "--duration", "9", "--model", str(tmp_path / "learned.npz")],
+    )
+    assert r.exit_code == 0, r.output
+    assert "120 labelled samples" in r.output and "assisted steps" in r.output
+    n_assisted = int(r.output.split(" assisted)")[0].rsplit(", ", 1)[1])
+    assert n_assisted > 0  # the hard turn (5-8 s of the 12 s cycle)
+    # record (continuing from the learned model), replay bitwise, compile
     out = tmp_path / "r.mcap"
-    r = CliRunner().invoke(main, ["record", "--duration", "1", "--out", str(out)])
+    r = CliRunner().invoke(
+        main,
+        ["record", "--duration", "1", "--model", str(tmp_path / "learned.npz"), "--out", str(out)],
+    )
     assert r.exit_code == 0, r.output
     npz = tmp_path / "r.npz"
     r = CliRunner().invoke(main, ["replay", str(out), "--npz", str(npz)])
+    assert r.exit_code != 0 and "--model" in r.output  # it needs the model it started from
+    r = CliRunner().invoke(
+        main,
+        ["replay", str(out), "--model", str(tmp_path / "learned.npz"), "--npz", str(npz)],
+    )
     assert r.exit_code == 0, r.output
-    assert "bitwise identical" in r.output and npz.exists()
+    assert "bitwise identical" in r.output and "identical to the session's" in r.output
+    assert "130 labelled samples" in r.output and npz.exists()
     from ladjax.data.demonstration import load_demonstrations
 
     assert load_demonstrations(npz).n_steps == 10

@@ -1,4 +1,5 @@
-"""``ladjax record``: record a (simulated) demonstration session, or import a log, to MCAP."""
+"""``ladjax record``: record a (simulated) demonstration session, in which the LAD model
+learns, or import a log, to MCAP."""
 
 from __future__ import annotations
 
@@ -24,8 +25,9 @@ from ladjax.commands.run import _report, run_session, session_options
     default=None,
     help="Import a ROS bag (needs rosbags) instead of recording.",
 )
-def command(falcon, can_iface, duration, policy, realtime, limited, out, from_can_log, from_rosbag):
-    """Record a demonstration session (simulated devices) to an MCAP file, or import a log."""
+def command(out, from_can_log, from_rosbag, **options):
+    """Record a demonstration session (simulated devices; the LAD model learns from the
+    demonstrator) to an MCAP file, or import a log."""
     from ladjax.io import record as rec
 
     if from_can_log and from_rosbag:
@@ -41,8 +43,8 @@ def command(falcon, can_iface, duration, policy, realtime, limited, out, from_ca
             raise click.ClickException(str(err)) from err
         click.echo(f"imported {counts} messages to {out}")
         return
-    summary = run_session(
-        falcon, can_iface, duration, policy, realtime, limited, "demonstrate", out
-    )
+    summary = run_session("demonstrate", out, **options)
     click.echo(_report(summary))
     click.echo(f"recorded to {out}")
+    if summary.get("saved_model"):
+        click.echo(f"saved the model to {summary['saved_model']}")

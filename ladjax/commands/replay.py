@@ -1,4 +1,4 @@
-"""``ladjax replay``: replay a recording through the step, check it bitwise, compile arrays."""
+"""``ladjax replay``: replay a recording through the LAD step, check it bitwise, compile arrays."""
 
 from __future__ import annotations
 
@@ -8,10 +8,19 @@ import click
 @click.command("replay")
 @click.argument("recording", type=click.Path(exists=True, dir_okay=False))
 @click.option(
-    "--policy",
-    type=click.Choice(["mean", "kernel"]),
+    "--model",
+    "model_path",
+    type=click.Path(exists=True, dir_okay=False),
     default=None,
-    help="The stand-in policy the session ran (default: the one the recording names).",
+    help="The saved model the session started from (sessions run with --model); default: "
+    "the untrained model of the recorded config.",
+)
+@click.option(
+    "--save-model",
+    "save_path",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="Save the replayed (learned) model to this .npz file.",
 )
 @click.option(
     "--npz",
@@ -26,11 +35,18 @@ import click
     show_default=True,
     help="What to compile: the learner's samples or raw streams.",
 )
-def command(recording, policy, npz, source):
-    """Replay RECORDING's learner inputs through the same jitted step and compare digests."""
+def command(recording, model_path, save_path, npz, source):
+    """Replay RECORDING's learner inputs through the same jitted LAD step (the recorded
+    config) and compare the state with the recorded digests, bitwise."""
     from ladjax.data.demonstration import save_demonstrations
-    from ladjax.io.record import compile_demonstration, read_recording, replay
-    from ladjax.io.standin import POLICIES
+    from ladjax.io.record import (
+        compile_demonstration,
+        read_recording,
+        recorded_model,
+        replay,
+        state_digest,
+    )
+    from ladjax.policy import count_experts, load_model, save_model
 
     rec = read_recording(recording)
     click.echo(
@@ -39,23 +55,53 @@ def command(recording, policy, npz, source):
     )
     for f in rec.faults():
         click.echo(f"fault: {f['kind']}: {f['detail']}")
-    if rec["/learner/step"]:
-        name = policy or rec.metadata.get("policy", "mean")
-        if name not in POLICIES:
-            raise click.ClickException(
-                f"the recording was made with policy {name!r}; replay it through that step "
-                "from Python (ladjax.io.record.replay)"
-            )
-        step, init = POLICIES[name]
-        res = replay(rec, step, init())
+    models = rec["/learner/model"]
+    is_lad = bool(models) and models[0][1].get("policy") == "lad"
+    if rec["/learner/step"] and not is_lad:
+        name = models[0][1].get("policy") if models else None
+        click.echo(
+            f"not replayed: the session ran policy {name!r}, not a LAD model (replay it from "
+            "Python: ladjax.io.record.replay(rec, step, state))"
+        )
+    if rec["/learner/step"] and is_lad:
+        state = None
+        if model_path is not None:
+            try:
+                _, state = load_model(model_path)
+            except ValueError as err:
+                raise click.ClickException(str(err)) from err
+        try:
+            model, state = recorded_model(rec, state)
+        except ValueError as err:
+            raise click.ClickException(str(err)) from err
+        res = replay(rec, model.step, state)
         status = (
             "bitwise identical"
             if res.first_mismatch is None
             else f"DIFFERS from step {res.first_mismatch}"
         )
         click.echo(f"replayed {res.n_steps} steps, {res.digests_checked} digests checked: {status}")
+        summary = rec.summary() or {}
+        if res.first_mismatch is None and "state_digest" in summary and not rec.truncated:
+            same = state_digest(res.state) == summary["state_digest"]
+            click.echo(
+                "final state: "
+                + ("identical to the session's" if same else "DIFFERS from the session's")
+            )
+            if not same:
+                raise SystemExit(1)
+        n_when, n_how = count_experts(res.state)
+        click.echo(
+            f"LAD: {int(res.state.n_labelled)} labelled samples ({int(res.state.n_help)} with "
+            f"help), experts {int(n_when)} when-to-help / {int(n_how)} how-to-help"
+        )
         if res.first_mismatch is not None:
             raise SystemExit(1)
+        if save_path:
+            save_model(save_path, model.config, res.state)
+            click.echo(f"saved the replayed model to {save_path}")
+    elif save_path or model_path:
+        raise click.ClickException(f"{recording}: no LAD session to replay")
     if npz:
         demo = compile_demonstration(rec, source=source)
         save_demonstrations(npz, demo)

@@ -1,4 +1,5 @@
-"""``ladjax run``: a whole paired-haptic session on simulated devices, with a short report."""
+"""``ladjax run``: a whole paired-haptic session on simulated devices around the LAD step,
+with a short report; it can start from a saved model and save the learned one."""
 
 from __future__ import annotations
 
@@ -7,17 +8,47 @@ import json
 import click
 
 
+def _ms(d: dict, key: str) -> str:
+    return f"{d.get(key, float('nan')):.3f} ms"
+
+
 def _report(summary: dict) -> str:
     lat = summary["latency"]
+    mode = summary["mode"]
     lines = [
-        f"mode {summary['mode']}: {summary['control_ticks']} control ticks, "
+        f"mode {mode}: {summary['control_ticks']} control ticks, "
         f"{summary['learner_steps']} learner steps "
         f"({summary['demonstrated_help_steps']} demonstrated help, "
-        f"{summary['assisted_steps']} assisted)",
-        f"loop latency p50 {lat['loop'].get('p50_ms', float('nan')):.3f} ms, "
-        f"p99 {lat['loop'].get('p99_ms', float('nan')):.3f} ms, overruns {lat['overruns']}; "
-        f"step p99 {lat['step'].get('p99_ms', float('nan')):.3f} ms",
+        f"{summary['assisted_steps']} "
+        + ("assisted)" if mode == "assist" else "where the policy would assist)"),
     ]
+    lad = summary.get("lad")
+    if lad is not None:
+        line = (
+            f"LAD (K_max {lad.get('k_max', '?')}, capacity {lad.get('capacity', '?')}): "
+            f"{lad['labelled_samples']} labelled samples ({lad['help_samples']} with help), "
+            f"experts grown: {lad['experts_when']} when-to-help, {lad['experts_how']} "
+            f"how-to-help; {lad['assisted_steps']} assisted steps"
+        )
+        if "agreement_with_demonstrator" in lad:
+            line += (
+                f"; predicted h agreed with the demonstrator at "
+                f"{100 * lad['agreement_with_demonstrator']:.0f} % of steps (before learning each)"
+            )
+        lines.append(line)
+    causes = lat.get("overrun_causes", {})
+    cause = ", ".join(f"{k} {v}" for k, v in causes.items() if v)
+    step = f"step p50 {_ms(lat['step'], 'p50_ms')}, p99 {_ms(lat['step'], 'p99_ms')}"
+    if summary.get("realtime", True):
+        lines.append(
+            f"loop latency p50 {_ms(lat['loop'], 'p50_ms')}, p99 {_ms(lat['loop'], 'p99_ms')}, "
+            f"overruns {lat['overruns']}" + (f" ({cause})" if cause else "") + f"; {step}"
+        )
+    else:
+        lines.append(
+            f"simulated time (--fast): work per tick p50 {_ms(lat['loop'], 'p50_ms')}, "
+            f"p99 {_ms(lat['loop'], 'p99_ms')}; {step} (use --realtime for overruns)"
+        )
     for name, st in summary["devices"].items():
         lines.append(
             f"{name}: {st['frames_ok']} frames, discarded {st['frames_bad']} bad / "
@@ -61,17 +92,57 @@ def session_options(f):
                 help="Session length [s].",
             ),
             click.option(
-                "--policy",
-                type=click.Choice(["mean", "kernel"]),
-                default="mean",
-                show_default=True,
-                help="Stand-in policy until the LAD step exists.",
+                "--model",
+                "model_path",
+                type=click.Path(exists=True, dir_okay=False),
+                default=None,
+                help="Start from this saved LAD model (ladjax.policy.save_model / "
+                "--save-model); default: an untrained one.",
+            ),
+            click.option(
+                "--save-model",
+                "save_path",
+                type=click.Path(dir_okay=False),
+                default=None,
+                help="Save the model as it is at the end of the session (.npz).",
+            ),
+            click.option(
+                "--k-max",
+                type=int,
+                default=None,
+                help="Experts per mixture of a new model [default: 50, Table 1].",
+            ),
+            click.option(
+                "--capacity",
+                type=int,
+                default=None,
+                help="Basis vectors per expert of a new model [default: 50, Table 1].",
+            ),
+            click.option(
+                "--adapt/--no-adapt",
+                default=None,
+                help="Experts adapt their hyper-parameters online (OIESGP) [default: adapt].",
+            ),
+            click.option(
+                "--set",
+                "overrides",
+                multiple=True,
+                metavar="FIELD=VALUE",
+                help="Change any other LADConfig field of a new model, e.g. --set "
+                "how_l_user=0.5 --set w_h=0.6 (repeatable; when_/how_ reach the experts).",
             ),
             click.option(
                 "--realtime/--fast",
                 default=False,
                 show_default=True,
                 help="Wall-clock loops with a force-loop thread, or simulated time.",
+            ),
+            click.option(
+                "--rt-priority",
+                type=int,
+                default=None,
+                help="With --realtime: SCHED_FIFO priority of the loops (Linux, needs "
+                "CAP_SYS_NICE or an rtprio limit).",
             ),
             click.option(
                 "--limited/--no-limited",
@@ -85,13 +156,89 @@ def session_options(f):
     return f
 
 
-def run_session(falcon, can_iface, duration, policy, realtime, limited, mode, record):
+def _parse_overrides(overrides) -> dict:
+    out = {}
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise click.BadParameter(f"expected FIELD=VALUE, got {item!r}", param_hint="--set")
+        try:
+            out[key.strip()] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key.strip()] = value  # a string, e.g. rebuild=sites
+    return out
+
+
+def build_model(model_path, k_max, capacity, adapt, overrides=()):
+    """``(model, state)``: loaded from ``model_path``, or a new (Table 1) model with the given
+    changes and ``state`` ``None`` (untrained)."""
+    from ladjax.io.runner import lad_model
+    from ladjax.policy import LADConfig, load_model
+
+    if model_path is not None:
+        if k_max is not None or capacity is not None or adapt is not None or overrides:
+            raise click.UsageError(
+                "--k-max, --capacity, --adapt/--no-adapt and --set shape a new model; a "
+                "loaded model keeps its own config"
+            )
+        try:
+            config, state = load_model(model_path)
+        except ValueError as err:
+            raise click.ClickException(str(err)) from err
+        return lad_model(config), state
+    changes = _parse_overrides(overrides)
+    changes.update(
+        {
+            k: v
+            for k, v in {"k_max": k_max, "capacity": capacity, "adapt": adapt}.items()
+            if v is not None
+        }
+    )
+    try:
+        config = LADConfig().replace(**changes)
+    except (TypeError, ValueError) as err:
+        raise click.BadParameter(str(err), param_hint="--set") from err
+    return lad_model(config), None
+
+
+def run_session(
+    mode,
+    record=None,
+    *,
+    falcon="sim",
+    can_iface="virtual",
+    duration=60.0,
+    model_path=None,
+    save_path=None,
+    k_max=None,
+    capacity=None,
+    adapt=None,
+    overrides=(),
+    realtime=False,
+    rt_priority=None,
+    limited=True,
+):
+    """Run one simulated session around the LAD step; returns its summary."""
+    from ladjax.io.runner import RunnerConfig
     from ladjax.io.session import SimSessionConfig, run_sim_session
 
+    if rt_priority is not None and not realtime:
+        raise click.UsageError("--rt-priority needs --realtime")
+    model, state = build_model(model_path, k_max, capacity, adapt, overrides)
     cfg = SimSessionConfig(
-        duration=duration, mode=mode, limited=limited, realtime=realtime, record=record
+        duration=duration,
+        mode=mode,
+        limited=limited,
+        realtime=realtime,
+        record=record,
+        runner=RunnerConfig(mode=mode, rt_priority=rt_priority),
     )
-    summary, _, _ = run_sim_session(cfg, policy=policy)
+    summary, runner, _ = run_sim_session(cfg, step=model, state=state)
+    if save_path:
+        runner.save_model(save_path)
+        summary["saved_model"] = save_path
+    if model_path:
+        summary["loaded_model"] = model_path
     return summary
 
 
@@ -102,6 +249,8 @@ def run_session(falcon, can_iface, duration, policy, realtime, limited, mode, re
     type=click.Choice(["demonstrate", "assist", "manual"]),
     default="demonstrate",
     show_default=True,
+    help="demonstrate: the model learns from the demonstrator; assist: the model drives "
+    "when it decides to help (give it a learned --model); manual: the user alone.",
 )
 @click.option(
     "--record",
@@ -111,7 +260,15 @@ def run_session(falcon, can_iface, duration, policy, realtime, limited, mode, re
     help="Also record the session to this MCAP file.",
 )
 @click.option("--json", "as_json", is_flag=True, help="Print the full summary as JSON.")
-def command(falcon, can_iface, duration, policy, realtime, limited, mode, record, as_json):
-    """Run a paired-haptic session on simulated Falcons and a chair on a virtual CAN bus."""
-    summary = run_session(falcon, can_iface, duration, policy, realtime, limited, mode, record)
+def command(mode, record, as_json, **options):
+    """Run a paired-haptic session on simulated Falcons and a chair on a virtual CAN bus,
+    with the LAD model learning (demonstrate) or assisting (assist)."""
+    if mode == "assist" and options["model_path"] is None:
+        click.echo(
+            "note: assisting with an untrained model (no --model): it will not take over",
+            err=True,
+        )
+    summary = run_session(mode, record, **options)
     click.echo(json.dumps(summary, indent=2) if as_json else _report(summary))
+    if summary.get("saved_model"):
+        click.echo(f"saved the model to {summary['saved_model']}")

@@ -12,7 +12,8 @@ them, so ``import ladjax.io`` itself is free):
   chair (python-can, cantools);
 * :mod:`ladjax.io.record` - MCAP recording, truncation-tolerant reading, compiling to
   demonstration arrays, bitwise replay, CAN-log and ROS-bag import (mcap);
-* :mod:`ladjax.io.runner` - the real-time loops; :mod:`ladjax.io.session` - a whole simulated
-  session; :mod:`ladjax.io.standin` - stand-in policies with the LAD ``step`` protocol;
+* :mod:`ladjax.io.runner` - the real-time loops around the LAD step (learning while the
+  demonstrator demonstrates, assisting after); :mod:`ladjax.io.session` - a whole simulated
+  session (or a hardware one);
 * :mod:`ladjax.io.clock` - wall and manual clocks (every timeout takes an injected clock).
 """

@@ -13,8 +13,9 @@ stamped with the session clock (``log_time`` in ns):
 ``/chair/odometry``        measured velocity
 ``/laser``                 15 laser ranges [m]
 ``/can/tx``, ``/can/rx``   raw CAN frames (id, hex data, accepted or not)
+``/learner/model``         the policy: the LAD config, the dtype, the initial state's digest
 ``/learner/step``          the exact observation and label given to the LAD step (10 Hz)
-``/policy/output``         what the step returned
+``/policy/output``         what the step returned (command, assist, ``p(h=1|x)``)
 ``/learner/digest``        SHA-256 of the learner state after a step
 ``/fault``                 safety faults
 =========================  ===========================================================
@@ -26,6 +27,8 @@ to the last flush: it parses records sequentially and stops quietly at a truncat
 :func:`compile_demonstration` turns a recording into the padded arrays of
 :mod:`ladjax.data.demonstration` at 10 Hz: exactly the learner's samples when
 ``/learner/step`` is present, otherwise by zero-order-hold resampling of the raw streams.
+:func:`replay_lad` rebuilds the recorded LAD model from ``/learner/model`` and replays the
+session through the same jitted step (:func:`replay` does it for any step).
 :func:`import_can_log` (BLF/ASC/candump, via python-can) and :func:`import_rosbag` (via
 ``rosbags``) convert other logs to the same MCAP layout.
 """
@@ -617,6 +620,80 @@ def replay(
             if mismatch is None and state_digest(state) != digests[k]:
                 mismatch = k
     return ReplayResult(state, outputs, len(outputs), checked, mismatch, rec.truncated)
+
+
+def lad_config_json(config) -> dict:
+    """A :class:`~ladjax.policy.LADConfig` as JSON-able values (as in a saved model file)."""
+    from ladjax.policy.checkpoint import _config_to_json
+
+    return _config_to_json(config)
+
+
+def lad_config_from_json(d: Mapping[str, Any]):
+    """The :class:`~ladjax.policy.LADConfig` written by :func:`lad_config_json`."""
+    from ladjax.policy.checkpoint import _config_from_json
+
+    return _config_from_json(dict(d))
+
+
+def recorded_model(rec: Recording | str | os.PathLike, state=None, model=None):
+    """The LAD model and initial state a recorded session started from: ``(model, state)``.
+
+    Args:
+        rec: the recording (its ``/learner/model`` message names the config and the initial
+            state's digest).
+        state: the initial state, when the session started from a saved model (the state of
+            :func:`ladjax.policy.load_model`); default: the config's untrained ``init()``.
+        model: a :class:`~ladjax.policy.LADModel` to use instead of building one (it must
+            have the recorded config); pass the session's own to share its compiled step.
+
+    Raises:
+        ValueError: the recording has no LAD model record, ``model`` has another config, or
+            the initial state does not match the recorded digest (the message says which
+            file to pass).
+    """
+    from ladjax.policy import LADModel
+
+    if not isinstance(rec, Recording):
+        rec = read_recording(rec)
+    msgs = rec["/learner/model"]
+    if not msgs or msgs[0][1].get("policy") != "lad":
+        name = msgs[0][1].get("policy") if msgs else None
+        raise ValueError(
+            f"{rec.path}: the session did not run a ladjax.policy LAD model "
+            f"(policy {name!r}); replay it from Python with ladjax.io.record.replay(rec, "
+            "step, state)"
+        )
+    info = msgs[0][1]
+    config = lad_config_from_json(info["config"])
+    if model is None:
+        from ladjax.io.runner import lad_model
+
+        model = lad_model(config)
+    elif not isinstance(model, LADModel) or model.config != config:
+        raise ValueError("model: expected a ladjax.policy.LADModel with the recorded config")
+    if state is None:
+        state = model.init(model.params(np.dtype(info.get("dtype", "float32"))))
+        if state_digest(state) != info["initial_digest"]:
+            raise ValueError(
+                f"{rec.path}: the session started from a trained model, not an untrained one; "
+                "pass that model's state (ladjax replay --model FILE)"
+            )
+    elif state_digest(state) != info["initial_digest"]:
+        raise ValueError(
+            f"{rec.path}: the initial state given is not the one the session started from "
+            "(digest differs)"
+        )
+    return model, state
+
+
+def replay_lad(rec: Recording | str | os.PathLike, state=None, model=None) -> ReplayResult:
+    """Replay a recorded LAD session through the recorded model's jitted step (see
+    :func:`recorded_model` for ``state`` and ``model``); bitwise on the same backend."""
+    if not isinstance(rec, Recording):
+        rec = read_recording(rec)
+    model, state = recorded_model(rec, state, model)
+    return replay(rec, model.step, state)
 
 
 @dataclass

@@ -10,25 +10,36 @@ Two loops:
   chooses the chair command and hands it to the :class:`~ladjax.io.can.ChairLink`, whose
   watchdog stops the chair when anything goes stale.
 
-The policy is any pure, jitted ``step(state, obs, label_or_None) -> (state, output)`` whose
-``output`` has ``command`` ``(2,)`` [m/s, rad/s] and ``assist`` (bool) - an attribute or a key.
-Modes: ``"demonstrate"`` (the step learns from the demonstrator's label; the human
-demonstrator's command drives the chair while ``h_t``), ``"assist"`` (no labels; the step's
-command drives the chair when it assists) and ``"manual"`` (the user alone; the step still
-runs and is recorded).
+The policy is the LAD model's jitted step (:func:`ladjax.policy.lad`; Table 1 by default),
+or any pure, jitted ``step(state, obs, label_or_None) -> (state, output)`` whose ``output``
+has ``command`` ``(2,)`` [m/s, rad/s] and ``assist`` (bool) - an attribute or a key.
+Modes: ``"demonstrate"`` (the step learns from the demonstrator's label ``(h_t, a_t)``; the
+human demonstrator's command drives the chair while ``h_t``), ``"assist"`` (no labels; the
+step's command drives the chair when it assists) and ``"manual"`` (the user alone; the step
+still runs and is recorded).
+
+In wall-clock runs the step is *pipelined* (``RunnerConfig.pipeline``): the control tick
+only dispatches it (JAX runs it asynchronously) and applies its output at the first tick
+after it completes, so a slow step never holds up the 100 Hz loop or the watchdog; in
+lockstep (simulated time) it completes within its tick, as before. Either way the recorded
+inputs and the state sequence are identical, so replay is bitwise.
 
 Faults (stale command, lost heartbeat, vanished or silent device) stop the chair within one
 control period, are recorded (and flushed) and, with ``stop_on_fault``, end the session.
-Loop latency and the step's latency are kept for p50/p99 and overrun counts.
+Loop latency, the step's latency, wake-up lateness and garbage-collector pauses are kept;
+overruns are counted and attributed to the step, the collector or a late wake-up.
 """
 
 from __future__ import annotations
 
+import functools
 import gc
 import os
+import queue
 import sys
 import threading
 import time
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, NamedTuple
@@ -42,30 +53,105 @@ from ladjax.io.can.link import ChairLink
 from ladjax.io.clock import Clock, ManualClock
 from ladjax.io.falcon.device import DeviceLost, HapticDevice, HapticSample
 from ladjax.io.haptics import ButtonToggle, CommandMap, PairedControllers
-from ladjax.io.record import Recorder, state_digest
+from ladjax.io.record import Recorder, lad_config_json, state_digest
+from ladjax.policy import LADConfig, LADModel, LADState, count_experts, lad
 
 StepFn = Callable[[Any, Observation, Label | None], tuple[Any, Any]]
 
 
-def set_realtime_priority(priority: int | None) -> tuple[int, Any] | None:
-    """Put the calling thread under ``SCHED_FIFO`` at ``priority``; return what to restore
-    (``None`` if not applied: no priority asked, not Linux, or not permitted)."""
+def set_realtime_priority(priority: int | None, tid: int = 0) -> tuple[int, Any] | None:
+    """Put a thread (``tid``; 0: the calling one) under ``SCHED_FIFO`` at ``priority``;
+    return what to restore (``None`` if not applied: no priority asked, not Linux, or not
+    permitted)."""
     if priority is None or not hasattr(os, "sched_setscheduler"):
         return None
     try:
-        old = (os.sched_getscheduler(0), os.sched_getparam(0))
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
+        old = (os.sched_getscheduler(tid), os.sched_getparam(tid))
+        os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(int(priority)))
     except (PermissionError, OSError):
         return None
     return old
 
 
-def restore_priority(old: tuple[int, Any] | None) -> None:
+def restore_priority(old: tuple[int, Any] | None, tid: int = 0) -> None:
     if old is not None:
         try:
-            os.sched_setscheduler(0, old[0], old[1])
+            os.sched_setscheduler(tid, old[0], old[1])
         except (PermissionError, OSError):
             pass
+
+
+def set_process_threads_priority(
+    priority: int | None, python_priority: int | None = None
+) -> dict[int, tuple[int, Any]]:
+    """Put every *other* thread of this process under ``SCHED_FIFO`` (Linux): native threads
+    (XLA's CPU client and Eigen pools, which run a jitted call) at ``priority``, Python
+    threads (they may hold the GIL) at ``python_priority`` (default ``priority``).
+
+    Without it XLA's threads compete at normal priority with every other process while the
+    control loop waits for the step. Python threads must not sit *below* XLA's: one that is
+    preempted while holding the GIL would stall the real-time loops for as long as XLA
+    computes (priority inversion). Returns ``{tid: old}`` for
+    :func:`restore_process_threads`.
+    """
+    done: dict[int, tuple[int, Any]] = {}
+    if priority is None or not os.path.isdir("/proc/self/task"):
+        return done
+    me = threading.get_native_id()
+    python = {t.native_id for t in threading.enumerate()}
+    for name in os.listdir("/proc/self/task"):
+        tid = int(name)
+        if tid == me:
+            continue
+        prio = priority
+        if tid in python and python_priority is not None:
+            prio = python_priority
+        old = set_realtime_priority(prio, tid)
+        if old is not None:
+            done[tid] = old
+    return done
+
+
+def restore_process_threads(old: dict[int, tuple[int, Any]]) -> None:
+    for tid, o in old.items():
+        restore_priority(o, tid)  # a thread that has ended is skipped
+
+
+_EXERCISED: weakref.WeakSet = weakref.WeakSet()
+
+
+def exercise_step(step: StepFn, state: Any, n: int = 300, dtype=np.float32, seed: int = 0):
+    """Run ``step`` ``n`` times from ``state`` on a synthetic stream that takes every branch
+    of the LAD step: slowly wandering features (experts spawn, fill to capacity, delete,
+    re-factorise), constant stretches (non-novel samples: projected updates), help in
+    alternate blocks of 10 (both mixtures learn, SNGD steps and rebuilds after its
+    warm-up), a non-finite observation, unlabelled steps. Returns the final state (discard
+    it: it learned nothing real)."""
+    rng = np.random.default_rng(seed)
+    v, c, a = np.zeros(2), np.zeros(2), np.zeros(2)
+    laser = np.full(N_LASER, 2.0)
+    out = None
+    for k in range(n):
+        if (k // 25) % 4 != 3:  # every fourth block of 25 holds still
+            v = np.clip(v + 0.05 * rng.normal(size=2), -1.0, 1.0)
+            c = np.clip(c + 0.05 * rng.normal(size=2), -1.0, 1.0)
+            a = np.clip(a + 0.05 * rng.normal(size=2), -1.0, 1.0)
+            laser = np.clip(laser + 0.1 * rng.normal(size=N_LASER), 0.2, 4.0)
+        las = np.full(N_LASER, np.nan) if k == n // 2 else laser
+        obs = Observation(
+            UserState(v.astype(dtype), c.astype(dtype)), EnvironmentState(las.astype(dtype))
+        )
+        label = None if k % 50 == 49 else Label(h=np.asarray((k // 10) % 2 == 0), a=a.astype(dtype))
+        state, out = step(state, obs, label)
+    jax.block_until_ready((state, out))
+    return state
+
+
+@functools.lru_cache(maxsize=8)
+def lad_model(config: LADConfig | None = None) -> LADModel:
+    """The LAD model for ``config`` (default: the paper's Table 1), one per config and
+    process, so every session in a process shares its compiled step."""
+    return lad(config)
 
 
 def output_field(output: Any, name: str) -> Any:
@@ -139,6 +225,7 @@ class HapticLoop:
         self._rows: dict[str, list[tuple]] = {}
         self.ticks = 0
         self.overruns = 0
+        self.overrun_times: list[float] = []
         self._f_user = np.zeros(3)
         self._f_demo = np.zeros(3)
         self._lock = threading.Lock()
@@ -276,6 +363,7 @@ class HapticLoop:
             now = self.clock.now()
             if now > t_next + period:  # fell a whole period behind: skip, don't burst
                 self.overruns += 1
+                self.overrun_times.append(now)
                 t_next = now
             self.clock.sleep_until(t_next)
 
@@ -302,10 +390,22 @@ class RunnerConfig:
         laser_max_range: what a non-finite laser reading is replaced by [m] (counted).
         odometry_timeout: measured velocity older than this is a fault [s] (the heartbeat,
             not this, is the chair's liveness signal; this catches a silent odometry).
-        rt_priority: in :meth:`Runner.run_realtime`, run the control loop (this priority) and
-            the force loop (one higher) under ``SCHED_FIFO`` (Linux; needs CAP_SYS_NICE or
-            an rtprio limit). ``None``: normal scheduling. Both loops sleep every period, so
-            they cannot monopolise a core.
+        rt_priority: in :meth:`Runner.run_realtime`, run the control loop (this priority),
+            the force loop (one higher), and the recorder and the process's other threads -
+            XLA's, which run the step - (one lower) under ``SCHED_FIFO`` (Linux; needs
+            CAP_SYS_NICE or an rtprio limit). ``None``: normal scheduling. The loops sleep
+            every period and XLA's threads only run the step, so none can monopolise a core.
+        pipeline: in :meth:`Runner.run_realtime`, dispatch the step without waiting for it
+            and apply its output at the first control tick after it completes (at most one
+            learner period later; the next step waits for it). ``False``: wait within the
+            tick. Lockstep runs always wait (deterministic schedule).
+        gc: Python's garbage collector during :meth:`Runner.run_realtime`: ``"freeze"``
+            (collect, then freeze everything allocated before the loop so collections only
+            scan what the loop allocates), ``"disable"`` (freeze, and no automatic
+            collections until the loop ends; one collection then) or ``"default"``.
+            Collection pauses are measured either way (``summary()["gc"]``).
+        warmup_steps: before :meth:`Runner.run_realtime`, run a LAD step this many times on
+            a throwaway state (:meth:`Runner.warmup`; once per step and process; 0: off).
     """
 
     control_hz: float = 100.0
@@ -319,10 +419,15 @@ class RunnerConfig:
     laser_max_range: float = 4.0
     odometry_timeout: float = 0.2
     rt_priority: int | None = None
+    pipeline: bool = True
+    gc: str = "freeze"
+    warmup_steps: int = 300
 
     def __post_init__(self) -> None:
         if self.mode not in ("demonstrate", "assist", "manual"):
             raise ValueError(f"mode: expected demonstrate, assist or manual, got {self.mode!r}")
+        if self.gc not in ("freeze", "disable", "default"):
+            raise ValueError(f"gc: expected freeze, disable or default, got {self.gc!r}")
         ratio = self.control_hz / self.learner_hz
         if ratio < 1 or abs(ratio - round(ratio)) > 1e-9:
             raise ValueError(
@@ -331,14 +436,57 @@ class RunnerConfig:
             )
 
 
+class GCMonitor:
+    """Times every garbage collection (any thread) through ``gc.callbacks``."""
+
+    def __init__(self) -> None:
+        self.pauses: list[tuple[int, float]] = []
+        self.total = 0.0
+        self._t0 = 0.0
+
+    def __call__(self, phase: str, info: dict) -> None:
+        if phase == "start":
+            self._t0 = time.perf_counter()
+        else:
+            dt = time.perf_counter() - self._t0
+            self.total += dt
+            self.pauses.append((int(info.get("generation", -1)), dt))
+
+    def __enter__(self) -> GCMonitor:
+        gc.callbacks.append(self)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self in gc.callbacks:
+            gc.callbacks.remove(self)
+
+    def summary(self) -> dict[str, Any]:
+        if not self.pauses:
+            return {"collections": 0}
+        ms = np.array([d for _, d in self.pauses]) * 1e3
+        gens = [g for g, _ in self.pauses]
+        return {
+            "collections": len(ms),
+            "by_generation": {str(g): gens.count(g) for g in sorted(set(gens))},
+            "total_ms": float(ms.sum()),
+            "p99_ms": float(np.percentile(ms, 99)),
+            "max_ms": float(ms.max()),
+        }
+
+
 @dataclass
 class LatencyStats:
-    """Per-tick latencies [s] of the control loop and of the LAD step."""
+    """Per-tick latencies [s] of the control loop and of the LAD step (``step``: dispatch to
+    completion; ``dispatch``: the call's own time in the control thread), and the ticks that
+    overran with what they spent their time on."""
 
     period: float
     loop: list[float] = field(default_factory=list)
     step: list[float] = field(default_factory=list)
+    dispatch: list[float] = field(default_factory=list)
     lateness: list[float] = field(default_factory=list)
+    late_outputs: int = 0
+    overrun_ticks: list[dict[str, float]] = field(default_factory=list)
 
     @staticmethod
     def _pct(x: list[float]) -> dict[str, float]:
@@ -360,22 +508,69 @@ class LatencyStats:
         late = np.asarray(self.lateness) if self.lateness else np.zeros_like(loop)
         return int(np.sum((loop > self.period) | (late > self.period)))
 
-    def summary(self) -> dict[str, Any]:
+    def note(
+        self, tick: int, loop: float, late: float, in_step: float, in_gc: float, t: float = 0.0
+    ) -> None:
+        """Keep an overrunning tick: its loop time, lateness, and the time spent waiting for
+        the step and in garbage collections during it [s]; ``t``: when it was due [s]."""
+        if loop > self.period or late > self.period:
+            self.overrun_ticks.append(
+                {"tick": tick, "t": t, "loop": loop, "late": late, "step": in_step, "gc": in_gc}
+            )
+
+    def causes(self, force_loop_overruns: list[float] | None = None) -> dict[str, int]:
+        """Overruns by cause: ``stall`` (woke up a period late while the force loop also fell
+        a period behind: the whole process was held up - the OS, the hypervisor, or a thread
+        holding the GIL), ``late`` (woke up a period late, alone), ``step`` (waiting for the
+        LAD step made it overrun), ``gc`` (a collection did), ``other``."""
+        out = {"stall": 0, "late": 0, "step": 0, "gc": 0, "other": 0}
+        fl = np.asarray(force_loop_overruns or [], float)
+        for t in self.overrun_ticks:
+            if t["late"] > self.period:
+                due = t.get("t", 0.0)
+                both = fl.size and np.any((fl >= due) & (fl <= due + t["late"] + self.period))
+                out["stall" if both else "late"] += 1
+            elif t["step"] > 0 and t["loop"] - t["step"] <= self.period:
+                out["step"] += 1
+            elif t["gc"] > 0 and t["loop"] - t["gc"] <= self.period:
+                out["gc"] += 1
+            else:
+                out["other"] += 1
+        return out
+
+    def summary(self, force_loop_overruns: list[float] | None = None) -> dict[str, Any]:
         return {
             "loop": self._pct(self.loop),
             "step": self._pct(self.step),
+            "dispatch": self._pct(self.dispatch),
             "lateness": self._pct(self.lateness),
             "overruns": self.overruns,
+            "overrun_causes": self.causes(force_loop_overruns),
+            "late_outputs": self.late_outputs,
             "period_ms": self.period * 1e3,
         }
+
+
+class _Pending(NamedTuple):
+    """A dispatched step whose output the control loop has not applied yet."""
+
+    k: int
+    t_obs: float
+    t_dispatch: float
+    output: Any
+    h: bool | None
 
 
 class Runner:
     """The control loop (see the module docstring).
 
     Args:
-        step: the jitted LAD step (or any function of the same protocol).
-        state: the initial learner state.
+        step: the policy: ``None`` (the LAD model with Table 1 settings), a
+            :class:`~ladjax.policy.LADModel` (``ladjax.policy.lad(...)``), or any jitted step
+            function of the same protocol.
+        state: the initial learner state (``None``: an untrained model's ``init()``; required
+            for a plain step function). A state loaded with :func:`ladjax.policy.load_model`
+            assists from the start in ``"assist"`` mode.
         haptics: the force loop.
         link: the chair link (its watchdog and faults).
         laser: ``() -> (15,)`` current laser ranges [m].
@@ -387,7 +582,7 @@ class Runner:
 
     def __init__(
         self,
-        step: StepFn,
+        step: StepFn | LADModel | None,
         state: Any,
         haptics: HapticLoop,
         link: ChairLink,
@@ -397,26 +592,61 @@ class Runner:
         recorder: Recorder | None = None,
         peripherals: tuple[Callable[[], None], ...] = (),
     ) -> None:
+        if step is None:
+            step = lad_model()
+        self.model: LADModel | None = step if isinstance(step, LADModel) else None
+        if self.model is not None:
+            step = self.model.step
+            if state is None:
+                state = self.model.init()
+        elif state is None:
+            raise ValueError("state: a plain step function needs its initial state")
         self.step, self.state = step, state
         self.haptics, self.link, self.laser, self.clock = haptics, link, laser, clock
         self.config = config if config is not None else RunnerConfig()
         self.recorder = recorder
         self.peripherals = tuple(peripherals)
         self.stats = LatencyStats(1.0 / self.config.control_hz)
+        self.gc = GCMonitor()
         self.ticks = 0
         self.steps = 0
         self.assisted_steps = 0
         self.labelled_help = 0
+        self.labelled_steps = 0
+        self.agreed_steps = 0
         self.output: Any = None
+        self.output_assist = False
+        self.output_command = np.zeros(2)
         self._t_output = -np.inf
+        self._pending: _Pending | None = None
+        self._pipelined = False
+        self._waits: queue.SimpleQueue | None = None
+        self._waiter: threading.Thread | None = None
+        self._step_wait = 0.0
         self._decim = round(self.config.control_hz / self.config.learner_hz)
         self._dtype = np.dtype(self.config.dtype)
         self.stopped = False
+        self.realtime = False
         self.laser_sanitized = 0
         self.switch_interval = 2e-4
         link.command_timeout = self.config.command_timeout
         if recorder is not None and link.on_frame is None:
             link.on_frame = self._record_frame
+        self.initial_digest = state_digest(self.state)
+        if recorder is not None:
+            recorder.write("/learner/model", clock.now(), self._model_record())
+
+    def _model_record(self) -> dict[str, Any]:
+        """What replay needs to rebuild the step: the LAD config and the initial state."""
+        if self.model is None:
+            name = getattr(self.step, "__name__", type(self.step).__name__)
+            return {"policy": name, "initial_digest": self.initial_digest}
+        return {
+            "policy": "lad",
+            "config": lad_config_json(self.model.config),
+            "dtype": np.asarray(self.state.w_h).dtype.name,
+            "initial_digest": self.initial_digest,
+        }
 
     def _record_frame(self, direction: str, msg, decoded) -> None:
         self.recorder.write(  # type: ignore[union-attr]
@@ -452,15 +682,20 @@ class Runner:
         if labelled:
             label = Label(h=np.asarray(bool(snap.assist)), a=a32)
             self.labelled_help += int(snap.assist)
+        if self._pending is not None:  # the previous step is still running: wait for it
+            self.stats.late_outputs += 1
+            self._apply_output(block=True)
         t0 = time.perf_counter()
         state, out = self.step(self.state, obs, label)
-        jax.block_until_ready(out)
-        self.stats.step.append(time.perf_counter() - t0)
-        self.state, self.output, self._t_output = state, out, now
+        t_dispatch = time.perf_counter() - t0
+        self.stats.dispatch.append(t_dispatch)
+        self._step_wait += t_dispatch
         k = self.steps
         self.steps += 1
-        assist = bool(np.asarray(output_field(out, "assist")))
-        self.assisted_steps += int(assist)
+        self.state = state
+        self._pending = _Pending(k, now, t0, out, bool(snap.assist) if labelled else None)
+        if self._waits is not None:
+            self._waits.put((t0, out))
         rec = self.recorder
         if rec is not None:
             rec.write(
@@ -478,26 +713,69 @@ class Runner:
                     "a": a32,
                 },
             )
-            rec.write(
-                "/policy/output",
-                now,
-                {
-                    "k": k,
-                    "command": np.asarray(output_field(out, "command"), float),
-                    "assist": assist,
-                },
-            )
             rec.write("/laser", now, {"ranges": laser})
             if cfg.digest_every and k % cfg.digest_every == 0:
+                # evaluated by the (threaded) recorder: it waits for the state, not the loop
                 rec.write("/learner/digest", now, lambda: {"k": k, "sha256": state_digest(state)})
+        if not self._pipelined:
+            self._apply_output(block=True)
+
+    @staticmethod
+    def _ready(x: Any) -> bool:
+        is_ready = getattr(x, "is_ready", None)
+        return True if is_ready is None else bool(is_ready())
+
+    def _apply_output(self, block: bool) -> None:
+        """Take the pending step's output once it has completed (``block``: wait for it)."""
+        p = self._pending
+        if p is None:
+            return
+        assist_x = output_field(p.output, "assist")
+        command_x = output_field(p.output, "command")
+        if not block and not (self._ready(assist_x) and self._ready(command_x)):
+            return
+        t_wait = time.perf_counter()
+        jax.block_until_ready(p.output)
+        if self._waits is None:
+            self.stats.step.append(time.perf_counter() - p.t_dispatch)
+        assist = bool(np.asarray(assist_x))
+        command = np.asarray(command_x, float)
+        self._step_wait += time.perf_counter() - t_wait
+        self._pending = None
+        self.output, self._t_output = p.output, p.t_obs
+        self.output_assist, self.output_command = assist, command
+        self.assisted_steps += int(assist)
+        if p.h is not None:
+            self.labelled_steps += 1
+            self.agreed_steps += int(assist == p.h)
+        if self.recorder is not None:
+            payload = {"k": p.k, "command": command, "assist": assist}
+            try:
+                payload["p_help"] = float(np.asarray(output_field(p.output, "p_help")))
+            except (AttributeError, KeyError, TypeError):
+                pass
+            self.recorder.write("/policy/output", p.t_obs, payload)
+
+    def _wait_steps(self) -> None:
+        """Waiter thread (pipelined runs): time each step from dispatch to completion."""
+        assert self._waits is not None
+        while True:
+            item = self._waits.get()
+            if item is None:
+                return
+            t0, out = item
+            jax.block_until_ready(out)
+            self.stats.step.append(time.perf_counter() - t0)
 
     def tick(self) -> np.ndarray:
         """One control period at ``clock.now()``; returns the command sent to the chair."""
         t_start = time.perf_counter()
+        gc0, self._step_wait = self.gc.total, 0.0
         for p in self.peripherals:
             p()
         now = self.clock.now()
         cfg = self.config
+        self._apply_output(block=False)
         snap = self.haptics.snapshot()
         if snap is None:
             self._fault("device_lost", "no haptic sample yet")
@@ -527,11 +805,10 @@ class Runner:
             if cfg.mode == "demonstrate" and snap.assist and snap.demonstrator is not None:
                 cmd = snap.demonstrator_command
                 src = min(src, snap.demonstrator.time)
-            elif cfg.mode == "assist" and self.output is not None:
-                if bool(np.asarray(output_field(self.output, "assist"))):
-                    cmd = np.asarray(output_field(self.output, "command"), float)
-                    # the step's command is valid for one learner period
-                    src = min(src, self._t_output + 1.0 / cfg.learner_hz)
+            elif cfg.mode == "assist" and self.output is not None and self.output_assist:
+                cmd = self.output_command
+                # the step's command is valid for one learner period after its observation
+                src = min(src, self._t_output + 1.0 / cfg.learner_hz)
         self.link.set_command(cmd, src)
         sent = self.link.tick()
         if self.recorder is not None:
@@ -555,30 +832,46 @@ class Runner:
             self.recorder.write("/fault", f.time, {"kind": f.kind, "detail": f.detail}, flush=True)
         if self.link.faulted and cfg.stop_on_fault:
             self.stopped = True
+        loop = time.perf_counter() - t_start
+        self.stats.loop.append(loop)
+        late = self.stats.lateness[-1] if len(self.stats.lateness) > self.ticks else 0.0
+        self.stats.note(self.ticks, loop, late, self._step_wait, self.gc.total - gc0, now - late)
         self.ticks += 1
-        self.stats.loop.append(time.perf_counter() - t_start)
         return sent
 
-    def warmup(self) -> None:
+    def warmup(self, exercise: int = 0) -> None:
         """Compile the step for both call signatures (with and without a label) before the
-        loops start, so the first live step is not a compile. The results are discarded."""
-        if getattr(self, "_warm", False):
-            return
-        dt = self._dtype
-        obs = Observation(
-            UserState(np.zeros(2, dt), np.zeros(2, dt)), EnvironmentState(np.full(15, 4.0, dt))
-        )
-        labels = [None]
-        if self.config.mode == "demonstrate":
-            labels.append(Label(h=np.asarray(False), a=np.zeros(2, dt)))
-        for label in labels:
-            _, out = self.step(self.state, obs, label)
-            # the first host transfers and conversions have one-off costs too
-            np.asarray(output_field(out, "command"))
-            bool(np.asarray(output_field(out, "assist")))
-        check_array("laser", np.asarray(self.laser(), float), (N_LASER,), units="[m]")
-        state_digest(self.state)
-        self._warm = True
+        loops start, so the first live step is not a compile. The results are discarded.
+
+        ``exercise``: in ``"demonstrate"`` mode, also run the step this many times from the
+        state on a synthetic stream and discard the result (:func:`exercise_step`), once per
+        step function and process. XLA:CPU initialises some kernels of a program (dots,
+        factorisations) the first time they *execute*, so the first live step that takes a
+        new branch of the LAD step (a first deletion, a first SNGD step, ...) would
+        otherwise cost tens of ms more. (Without labels the step has no such branches.)
+        """
+        if not getattr(self, "_warm", False):
+            dt = self._dtype
+            obs = Observation(
+                UserState(np.zeros(2, dt), np.zeros(2, dt)),
+                EnvironmentState(np.full(15, 4.0, dt)),
+            )
+            labels = [None]
+            if self.config.mode == "demonstrate":
+                labels.append(Label(h=np.asarray(False), a=np.zeros(2, dt)))
+            for label in labels:
+                _, out = self.step(self.state, obs, label)
+                # the first host transfers and conversions have one-off costs too
+                np.asarray(output_field(out, "command"))
+                bool(np.asarray(output_field(out, "assist")))
+                self._ready(output_field(out, "assist"))
+            check_array("laser", np.asarray(self.laser(), float), (N_LASER,), units="[m]")
+            state_digest(self.state)
+            self._warm = True
+        learns = self.config.mode == "demonstrate"
+        if exercise and learns and self.model is not None and self.step not in _EXERCISED:
+            exercise_step(self.step, self.state, exercise, self._dtype)
+            _EXERCISED.add(self.step)
 
     def run_lockstep(self, duration: float, device_hz: float | None = None) -> None:
         """Simulated time: per control tick, advance a :class:`ManualClock` through the force
@@ -591,60 +884,125 @@ class Runner:
         n = round(duration * self.config.control_hz)
         self.warmup()
         t0 = self.clock.now()
-        for i in range(n):
-            if self.stopped:
-                break
-            for j in range(n_sub):
-                self.clock.set(t0 + (i + (j + 1) / n_sub) * period)
-                self.haptics.tick()
-            self.tick()
+        with self.gc:
+            for i in range(n):
+                if self.stopped:
+                    break
+                for j in range(n_sub):
+                    self.clock.set(t0 + (i + (j + 1) / n_sub) * period)
+                    self.haptics.tick()
+                self.tick()
 
     def run_realtime(
         self, duration: float, should_stop: Callable[[], bool] = lambda: False
     ) -> None:
         """Wall-clock time: the force loop on its own thread, the control loop here."""
-        period = 1.0 / self.config.control_hz
-        self.warmup()
+        cfg = self.config
+        period = 1.0 / cfg.control_hz
+        self.warmup(cfg.warmup_steps)
+        self.realtime = True
         # the default 5 ms GIL switch interval would let one loop hold up the other for
         # half a control period
         switch = sys.getswitchinterval()
         sys.setswitchinterval(self.switch_interval)
-        # everything allocated so far is long-lived: keep it out of the collector's scans
-        gc.collect()
-        gc.freeze()
-        prio = self.config.rt_priority
+        if cfg.pipeline:
+            self._pipelined = True
+            self._waits = queue.SimpleQueue()
+            self._waiter = threading.Thread(
+                target=self._wait_steps, name="ladjax-step-waiter", daemon=True
+            )
+            self._waiter.start()
+        prio = cfg.rt_priority
+        # Python threads (the recorder, the waiter) just below the control loop, XLA's native
+        # threads (they run the step) below them: no GIL holder is ever preempted by XLA
+        old_threads = set_process_threads_priority(
+            None if prio is None else max(prio - 2, 1), None if prio is None else max(prio - 1, 1)
+        )
         old_prio = set_realtime_priority(prio)
         self.rt_applied = old_prio is not None
+        gc_enabled = gc.isenabled()
+        if cfg.gc != "default":
+            # everything allocated so far is long-lived: keep it out of the collector's scans
+            gc.collect()
+            gc.freeze()
+            if cfg.gc == "disable":
+                gc.disable()
         self.haptics.start(None if prio is None else prio + 1)
-        if prio is not None and self.recorder is not None:
-            self.recorder.set_thread_priority(max(prio - 1, 1))
         try:
-            t0 = self.clock.now()
-            # wait (up to a second) for the force loop's first sample
-            while self.haptics.snapshot() is None and self.clock.now() - t0 < 1.0:
-                self.clock.sleep_until(self.clock.now() + 1.0 / self.haptics.rate_hz)
-            t_next = self.clock.now()
-            t_end = t_next + duration
-            while not self.stopped and not should_stop() and t_next < t_end:
-                self.clock.sleep_until(t_next)
-                self.stats.lateness.append(max(self.clock.now() - t_next, 0.0))
-                self.tick()
-                t_next += period
-                now = self.clock.now()
-                if now > t_next + period:
-                    t_next = now
+            with self.gc:
+                t0 = self.clock.now()
+                # wait (up to a second) for the force loop's first sample
+                while self.haptics.snapshot() is None and self.clock.now() - t0 < 1.0:
+                    self.clock.sleep_until(self.clock.now() + 1.0 / self.haptics.rate_hz)
+                t_next = self.clock.now()
+                t_end = t_next + duration
+                while not self.stopped and not should_stop() and t_next < t_end:
+                    self.clock.sleep_until(t_next)
+                    self.stats.lateness.append(max(self.clock.now() - t_next, 0.0))
+                    self.tick()
+                    t_next += period
+                    now = self.clock.now()
+                    if now > t_next + period:
+                        t_next = now
+                self._apply_output(block=True)
         finally:
             self.haptics.stop()
+            if self._waits is not None:
+                self._waits.put(None)
+                if self._waiter is not None:
+                    self._waiter.join(timeout=5.0)
+                self._waits, self._waiter = None, None
+            self._pipelined = False
+            if gc_enabled:
+                gc.enable()
+            if cfg.gc != "default":
+                gc.unfreeze()
             sys.setswitchinterval(switch)
             restore_priority(old_prio)
+            restore_process_threads(old_threads)
+
+    def lad_summary(self) -> dict[str, Any] | None:
+        """The LAD numbers of the session (``None`` if the state is not a LAD model's)."""
+        s = self.state
+        if not isinstance(s, LADState):
+            return None
+        n_when, n_how = count_experts(s)
+        out = {
+            "labelled_samples": int(s.n_labelled),
+            "help_samples": int(s.n_help),
+            "experts_when": int(n_when),
+            "experts_how": int(n_how),
+            "assisted_steps": self.assisted_steps,
+            "steps_in_model": int(s.n_steps),
+            "invalid_inputs": int(s.n_invalid),
+        }
+        if self.model is not None:
+            out["k_max"] = self.model.config.k_max
+            out["capacity"] = self.model.config.capacity
+        if self.labelled_steps:
+            # prequential: the step predicted h before learning from it
+            out["agreement_with_demonstrator"] = self.agreed_steps / self.labelled_steps
+        return out
+
+    def save_model(self, path: str | os.PathLike) -> None:
+        """Save the learned LAD model (config and state) with
+        :func:`ladjax.policy.save_model`; reload it with :func:`ladjax.policy.load_model`."""
+        from ladjax.policy import save_model
+
+        if self.model is None:
+            raise TypeError("save_model: this runner's step is not a ladjax.policy.LADModel")
+        self._apply_output(block=True)
+        save_model(path, self.model.config, self.state)
 
     def summary(self) -> dict[str, Any]:
         """A short report of the session: steps, assistance, faults, discards, latency."""
+        self._apply_output(block=True)
         dev_stats = {self.haptics.user.name: self.haptics.user.stats.as_dict()}
         if self.haptics.demonstrator is not None:
             dev_stats[self.haptics.demonstrator.name] = self.haptics.demonstrator.stats.as_dict()
-        return {
+        out = {
             "mode": self.config.mode,
+            "realtime": self.realtime,
             "control_ticks": self.ticks,
             "learner_steps": self.steps,
             "assisted_steps": self.assisted_steps,
@@ -654,10 +1012,16 @@ class Runner:
             "can_rx": self.link.rx.stats.as_dict(),
             "laser_sanitized": self.laser_sanitized,
             "rt_priority": self.config.rt_priority if getattr(self, "rt_applied", False) else None,
+            "pipeline": self.config.pipeline and self.realtime,
             "force_loop_ticks": self.haptics.ticks,
             "force_loop_overruns": self.haptics.overruns,
-            "latency": self.stats.summary(),
+            "latency": self.stats.summary(self.haptics.overrun_times),
+            "gc": {"mode": self.config.gc, **self.gc.summary()},
         }
+        lad_numbers = self.lad_summary()
+        if lad_numbers is not None:
+            out["lad"] = lad_numbers
+        return out
 
     def close(self) -> dict[str, Any]:
         """Clean shutdown: stop the chair, zero the forces, close devices and the recording.
@@ -666,6 +1030,7 @@ class Runner:
         self.link.close()
         summary = self.summary()
         summary["state_digest"] = state_digest(self.state)
+        summary["initial_digest"] = self.initial_digest
         if self.recorder is not None:
             self.recorder.close(summary, self.clock.now())
         return summary

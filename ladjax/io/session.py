@@ -3,7 +3,9 @@
 A scripted user drives laps of straight runs and hard right turns with an impaired command
 (right turns clamped) and the limited-control gain; a scripted demonstrator takes over
 (button toggle) for each hard right turn. Both Falcons are :class:`SimFirmware` units behind
-the full codec; the chair is a :class:`SimChair` on a python-can ``virtual`` bus.
+the full codec; the chair is a :class:`SimChair` on a python-can ``virtual`` bus. The policy
+is the LAD model (Table 1 by default): it learns from the demonstrator in ``"demonstrate"``
+mode and drives the hard turns itself in ``"assist"`` mode once it has learned them.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from ladjax.io.falcon import FalconDevice, LinkFaults, ScriptedHand, SimFirmware
 from ladjax.io.haptics import CommandMap, PairedControllers
 from ladjax.io.record import Recorder
 from ladjax.io.runner import HapticLoop, Runner, RunnerConfig
-from ladjax.io.standin import POLICIES
+from ladjax.policy import LADModel
 
 
 @dataclass
@@ -92,15 +94,24 @@ def demonstrator_script(duration: float, cycle: float = 12.0, press: float = 0.1
 
 
 def build_sim_session(
-    cfg: SimSessionConfig, policy: str = "mean", step=None, state=None, clock: Clock | None = None
+    cfg: SimSessionConfig, step=None, state=None, clock: Clock | None = None
 ) -> tuple[Runner, SimChair]:
-    """Wire a simulated session; returns the runner (devices open) and the chair model."""
+    """Wire a simulated session; returns the runner (devices open) and the chair model.
+
+    Args:
+        cfg: what to simulate.
+        step: the policy, as for :class:`~ladjax.io.runner.Runner`: ``None`` (the Table 1
+            LAD model), a :class:`~ladjax.policy.LADModel`, or a jitted step function.
+        state: its initial state (``None``: untrained), e.g. a learned one from
+            :func:`ladjax.policy.load_model` or a previous session's ``runner.state``.
+        clock: the session clock (default: wall clock if ``cfg.realtime``, else manual).
+    """
     if clock is None:
         clock = MonotonicClock() if cfg.realtime else ManualClock()
-    policy_name = policy if step is None else getattr(step, "__name__", "custom")
-    if step is None:
-        step_fn, init = POLICIES[policy]
-        step, state = step_fn, init()
+    if step is None or isinstance(step, LADModel):
+        policy_name = "lad"
+    else:
+        policy_name = getattr(step, "__name__", "custom")
     channel = cfg.channel or f"ladjax-sim-{uuid.uuid4().hex[:8]}"
     chair = SimChair(virtual_bus(channel), clock)
     link = ChairLink(virtual_bus(channel), clock)
@@ -161,10 +172,12 @@ def build_sim_session(
 
 
 def run_sim_session(
-    cfg: SimSessionConfig, policy: str = "mean", step=None, state=None, clock: Clock | None = None
+    cfg: SimSessionConfig, step=None, state=None, clock: Clock | None = None
 ) -> tuple[dict, Runner, SimChair]:
-    """Build, run and close a simulated session; returns (summary, runner, chair)."""
-    runner, chair = build_sim_session(cfg, policy, step, state, clock)
+    """Build, run and close a simulated session; returns (summary, runner, chair).
+    ``step`` and ``state`` as in :func:`build_sim_session` (default: an untrained Table 1
+    LAD model); the learned state is ``runner.state``."""
+    runner, chair = build_sim_session(cfg, step, state, clock)
     try:
         if cfg.realtime:
             runner.run_realtime(cfg.duration)
@@ -185,8 +198,8 @@ def run_sim_session(
 
 
 def build_hardware_session(
-    step,
-    state,
+    step=None,
+    state=None,
     *,
     firmware: str,
     laser,
@@ -203,7 +216,9 @@ def build_hardware_session(
     """Wire a real session: two Falcons over FTDI, the chair over any python-can interface.
 
     Args:
-        step, state: the LAD step and its initial state.
+        step, state: the policy and its initial state, as for
+            :class:`~ladjax.io.runner.Runner` (``None, None``: an untrained Table 1 LAD model;
+            a :class:`~ladjax.policy.LADModel` and a learned state to assist).
         firmware: path to *your* Falcon firmware file (ladjax ships none).
         laser: ``() -> (15,)`` laser ranges [m] (e.g. fed from a ROS subscriber).
         can_interface, can_channel: python-can interface and channel of the chair.
