@@ -624,16 +624,16 @@ def replay(
 
 def lad_config_json(config) -> dict:
     """A :class:`~ladjax.policy.LADConfig` as JSON-able values (as in a saved model file)."""
-    from ladjax.policy.checkpoint import _config_to_json
+    from ladjax.policy.checkpoint import config_to_dict
 
-    return _config_to_json(config)
+    return config_to_dict(config)
 
 
 def lad_config_from_json(d: Mapping[str, Any]):
     """The :class:`~ladjax.policy.LADConfig` written by :func:`lad_config_json`."""
-    from ladjax.policy.checkpoint import _config_from_json
+    from ladjax.policy.checkpoint import config_from_dict
 
-    return _config_from_json(dict(d))
+    return config_from_dict(dict(d))
 
 
 def recorded_model(rec: Recording | str | os.PathLike, state=None, model=None):

@@ -9,7 +9,7 @@ Quick use::
     state, outs = ladjax.policy.replay(model.config, state, demo)   # lax.scan over a log
 """
 
-from ladjax.policy.checkpoint import load_model, save_model
+from ladjax.policy.checkpoint import config_from_dict, config_to_dict, load_model, save_model
 from ladjax.policy.config import (
     HOW_TO_HELP,
     WHEN_TO_HELP,
@@ -45,6 +45,8 @@ __all__ = [
     "auc",
     "batched_init",
     "batched_step",
+    "config_from_dict",
+    "config_to_dict",
     "count_experts",
     "grid",
     "init",

@@ -28,11 +28,13 @@ FORMAT = "ladjax.policy.model"
 FORMAT_VERSION = 1
 
 
-def _config_to_json(config: LADConfig) -> dict:
+def config_to_dict(config: LADConfig) -> dict:
+    """A JSON-ready dict of ``config`` (nested ``when``/``how``/``sngd`` included)."""
     return dataclasses.asdict(config)
 
 
-def _config_from_json(d: dict) -> LADConfig:
+def config_from_dict(d: dict) -> LADConfig:
+    """The inverse of :func:`config_to_dict` (validated by :class:`LADConfig`)."""
     d = dict(d)
     d["when"] = ExpertDefaults(**d["when"])
     d["how"] = ExpertDefaults(**d["how"])
@@ -64,7 +66,7 @@ def save_model(path: str | os.PathLike, config: LADConfig, state: LADState) -> N
         "version": FORMAT_VERSION,
         "ladjax": __version__,
         "dtype": np.asarray(state.w_h).dtype.name,
-        "config": _config_to_json(config),
+        "config": config_to_dict(config),
     }
     arrays["__header__"] = np.frombuffer(json.dumps(header).encode(), np.uint8)
     path = os.fspath(path)
@@ -115,7 +117,7 @@ def load_model(path: str | os.PathLike) -> tuple[LADConfig, LADState]:
             f"supports ({FORMAT_VERSION}); upgrade ladjax"
         )
     try:
-        config = _config_from_json(header["config"])
+        config = config_from_dict(header["config"])
     except (KeyError, TypeError, ValueError) as err:
         raise ValueError(f"{path}: the model's config cannot be read: {err}") from err
     template = init(config, config.params(np.dtype(header["dtype"])))
