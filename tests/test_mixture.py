@@ -376,3 +376,19 @@ def test_float32_stream_stays_finite_and_consistent(rng):
     np.testing.assert_allclose(state.bv_sum, ome.bv_sums(state), rtol=1e-4, atol=1e-4)
     pred = jax.vmap(ome.predict, in_axes=(None, 0))(state, xs[:20])
     assert np.all(np.isfinite(np.asarray(pred.mean))) and np.all(np.asarray(pred.var) > 0)
+
+
+def test_update_with_learn_false_changes_nothing(rng):
+    gp = sogp.regressor(capacity=6, tau=_TAU, dim=_DIM)
+    ome = mixture.mixture(gp, k_max=3)
+    xs = jnp.asarray(rng.normal(size=(12, _TAU, _DIM)) * 2.0)
+    state, _ = scan_updates(
+        ome, ome.init(gp.params(), w_gen=0.5), xs, jnp.asarray(rng.normal(size=12))
+    )
+    upd = jax.jit(ome.update)
+    same, info = upd(state, xs[0] + 1.0, 0.3, learn=False)
+    for a, b in zip(jax.tree.leaves(same), jax.tree.leaves(state), strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert int(info.expert) == -1 and not bool(info.spawned)
+    moved, _ = upd(state, xs[0] + 1.0, 0.3, learn=True)
+    assert int(moved.n_seen) == int(state.n_seen) + 1

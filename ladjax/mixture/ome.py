@@ -300,7 +300,15 @@ def kernel_rows(
 
 
 def update(
-    config: MixtureConfig, expert: _Expert, state: MixtureState, x, y, *, step=None, rows=None
+    config: MixtureConfig,
+    expert: _Expert,
+    state: MixtureState,
+    x,
+    y,
+    *,
+    step=None,
+    rows=None,
+    learn=None,
 ) -> tuple[MixtureState, MixtureInfo]:
     """Route one sample and update one expert (or spawn one seeded with it).
 
@@ -311,6 +319,8 @@ def update(
         step: optional *unbatched* int scalar shared by all configurations (see
             :meth:`ladjax.sogp.OIESGP.update`); passed to the updated expert.
         rows: optional ``kernel_rows(state, x)`` computed beforehand (same state, same ``x``).
+        learn: optional traced bool; ``False`` leaves the state as it is and skips the expert's update in a real branch. Cheaper than a ``lax.cond``
+            around the whole call, which would copy every expert.
     """
     cfg = expert.config
     dtype = state.bv_sum.dtype
@@ -325,9 +335,20 @@ def update(
     spawn = ok & (n_active < config.k_max) & ~close
     k = jnp.where(spawn, jnp.argmin(state.active), jnp.argmin(d)).astype(jnp.int32)
     commit = spawn | (n_active > 0)
+    if learn is not None:
+        learn = jnp.asarray(learn, bool)
+        spawn, commit = spawn & learn, commit & learn
 
     old = _take(state.experts, k)
-    new, einfo = expert.update(old, x, y, step)
+    if learn is None:
+        new, einfo = expert.update(old, x, y, step)
+    else:
+
+        def skip(o):
+            shapes = jax.eval_shape(lambda o: expert.update(o, x, y, step)[1], o)
+            return o, jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), shapes)
+
+        new, einfo = jax.lax.cond(learn, lambda o: expert.update(o, x, y, step), skip, old)
     ginfo = expert.gp_info(einfo)
     s = _bv_sum_step(cfg, state.bv_sum[k], expert.gp(old), x_safe, k_x[k], ginfo)
     rebuilt = expert.rebuilt(einfo)
@@ -341,7 +362,7 @@ def update(
         usage=state.usage.at[k].add(commit.astype(jnp.int32)),
         bv_sum=state.bv_sum.at[k].set(jnp.where(commit, s, state.bv_sum[k])),
         w_gen=state.w_gen,
-        n_seen=state.n_seen + 1,
+        n_seen=state.n_seen + (1 if learn is None else learn.astype(jnp.int32)),
     )
     info = MixtureInfo(
         expert=jnp.where(commit, k, -1).astype(jnp.int32),

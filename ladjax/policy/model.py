@@ -208,12 +208,7 @@ def step(
         y = jnp.where(win.valid, jnp.where(h, 1.0, -1.0), jnp.nan).astype(dtype)
         when_state, _ = when.update(state.when, x, y, step=state.n_labelled, rows=rows[0])
         learn_how = h & win.valid
-        how_state = jax.lax.cond(
-            learn_how,
-            lambda s: how.update(s, x, a, step=state.n_help, rows=rows[1])[0],
-            lambda s: s,
-            state.how,
-        )
+        how_state, _ = how.update(state.how, x, a, step=state.n_help, rows=rows[1], learn=learn_how)
         n_labelled = n_labelled + win.valid.astype(jnp.int32)
         n_help = n_help + learn_how.astype(jnp.int32)
 
