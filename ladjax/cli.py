@@ -14,6 +14,10 @@ import click
 
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     # name: (module defining `command`, one-line help)
+    "reproduce": (
+        "ladjax.commands.reproduce",
+        "The paper's §5 simulation experiment (the main job).",
+    ),
     "demo": ("ladjax.commands.demo", "Online learning on a synthetic stream (the first job)."),
     "simulate": ("ladjax.commands.simulate", "Simulated wheelchair demonstrations (MJX)."),
     "record": ("ladjax.commands.record", "Record a demonstration (or import a log) to MCAP."),

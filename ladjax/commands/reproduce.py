@@ -1,0 +1,155 @@
+"""``ladjax reproduce``: the paper's §5 simulation experiment end to end (argument parsing and
+output only; the protocol is :mod:`ladjax.experiments.reproduce`)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+
+@click.command("reproduce")
+@click.option(
+    "--course",
+    type=click.Choice(["sim", "real", "fig3a", "fig3b"]),
+    default="sim",
+    show_default=True,
+    help="sim = the Fig. 3a simulation course; real = the Fig. 3b course of the haptic trials.",
+)
+@click.option(
+    "--quick",
+    is_flag=True,
+    help="Small settings (4 demonstrations, 3 permutations, 6 laps, K_max 10): "
+    "a few minutes on a 2-core CPU.",
+)
+@click.option("--demos", type=click.IntRange(min=2), default=None, help="Demonstrations [10].")
+@click.option(
+    "--permutations", type=click.IntRange(min=1), default=None, help="Random orders [15]."
+)
+@click.option(
+    "--laps", type=click.IntRange(min=1), default=None, help="Closed-loop laps per condition [20]."
+)
+@click.option(
+    "--seconds",
+    type=click.FloatRange(min=1.0),
+    default=None,
+    help="Episode horizon [s] (default: 4 s per metre of course + 10 s).",
+)
+@click.option("--k-max", type=click.IntRange(min=1), default=None, help="Experts per mixture [50].")
+@click.option("--capacity", type=click.IntRange(min=1), default=None, help="BVs per expert [50].")
+@click.option(
+    "--adapt/--no-adapt", default=None, help="Adapt hyper-parameters online (OIESGP) [adapt]."
+)
+@click.option(
+    "--rebuild",
+    type=click.Choice(["bvs", "sites"]),
+    default=None,
+    help="How adaptive experts follow a hyper-parameter step [bvs].",
+)
+@click.option(
+    "--how-l-user",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=None,
+    help="How-to-Help initial length-scale of the user features [1.0; Table 1: 0.1].",
+)
+@click.option(
+    "--single/--no-single",
+    default=True,
+    show_default=True,
+    help="Also run the single-expert comparison (K_max = 1).",
+)
+@click.option("--seed", default=0, show_default=True, type=int)
+@click.option(
+    "--output", "-o", default="out/reproduce", show_default=True, type=click.Path(file_okay=False)
+)
+@click.option("--plot/--no-plot", default=True, show_default=True, help="Write the figures.")
+def command(
+    course,
+    quick,
+    demos,
+    permutations,
+    laps,
+    seconds,
+    k_max,
+    capacity,
+    adapt,
+    rebuild,
+    how_l_user,
+    single,
+    seed,
+    output,
+    plot,
+):
+    """Reproduce the paper's simulation experiment (§5: Figs. 4, 5, 6, 12).
+
+    Records demonstrations with the scripted demonstrator in MJX, trains and tests the LAD
+    model over random permutations of them (online over all but one, then test only on the
+    last), runs closed-loop laps under four conditions (the last one driven by the learned
+    model after a single demonstration) and prints our numbers beside the paper's. Writes
+    <course>_results.json and the figures to OUTPUT.
+    """
+    from tqdm.auto import tqdm
+
+    from ladjax.experiments.reproduce import (
+        ReproduceConfig,
+        format_table,
+        run_reproduce,
+        to_jsonable,
+    )
+
+    base = ReproduceConfig.quick() if quick else ReproduceConfig()
+    changes = {"course": course, "seed": seed, "single_expert": single}
+    for key, value in (
+        ("n_demos", demos),
+        ("n_permutations", permutations),
+        ("n_laps", laps),
+        ("seconds", seconds),
+    ):
+        if value is not None:
+            changes[key] = value
+    model = {}
+    for key, value in (("k_max", k_max), ("capacity", capacity), ("adapt", adapt)):
+        if value is not None:
+            model[key] = value
+    if rebuild is not None:
+        model["rebuild"] = rebuild
+    if how_l_user is not None:
+        model["how_l_user"] = how_l_user
+    try:
+        cfg = base.replace(model=base.model.replace(**model), **changes)
+    except (TypeError, ValueError) as err:
+        raise click.BadParameter(str(err)) from err
+
+    def progress(desc, total):
+        return tqdm(desc=desc, total=total, dynamic_ncols=True, leave=True)
+
+    result = run_reproduce(cfg, progress=progress)
+    out = Path(output)
+    out.mkdir(parents=True, exist_ok=True)
+    name = result.summary["course"]
+    files = []
+    if plot:
+        try:
+            from ladjax.experiments.figures import write_figures
+
+            files = [str(p) for p in write_figures(result, out)]
+        except ImportError:
+            click.echo(
+                "matplotlib not installed: no figures (pip install 'ladjax[plot]')", err=True
+            )
+    result.summary["figures"] = [Path(f).name for f in files]  # inside OUTPUT
+    path = out / f"{name}_results.json"
+    path.write_text(json.dumps(to_jsonable(result.summary), indent=2))
+    t = result.summary["timing"]
+    m = result.summary["machine"]
+    click.echo(f"\nladjax reproduce — Soh & Demiris 2015 §5, course {name}")
+    click.echo(
+        f"  {cfg.n_demos} demonstrations, {cfg.n_permutations} permutations, {cfg.n_laps} laps "
+        f"per condition; K_max {cfg.model.k_max}, capacity {cfg.model.capacity}; "
+        f"{m['backend']} ({m['device']}), {t['total_s']:.0f} s"
+    )
+    click.echo(format_table(result.summary))
+    click.echo(f"\n  wrote {path}")
+    for f in files:
+        click.echo(f"  wrote {f}")

@@ -1,0 +1,205 @@
+"""``ladjax reproduce`` (paper §5): the protocol's pieces and the command end to end with tiny
+settings. The paper's figures themselves are reported by the full run, not asserted here."""
+
+from __future__ import annotations
+
+import json
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from ladjax.experiments.reproduce import (
+    CHECKS,
+    CONDITIONS,
+    HOW_L_USER,
+    ReproduceConfig,
+    compute_checks,
+    ks_2samp,
+    to_jsonable,
+    zone_attribution,
+)
+from ladjax.policy import LADConfig
+
+
+@pytest.mark.parametrize(
+    "n, m, seed, shift",
+    [(5, 7, 0, 0.0), (10, 10, 1, 0.8), (20, 15, 2, 0.3), (3, 12, 3, 2.0), (15, 15, 4, 0.0)],
+)
+def test_ks_2samp_exact_matches_scipy(n, m, seed, shift):
+    stats = pytest.importorskip("scipy.stats")
+    r = np.random.default_rng(seed)
+    x, y = r.normal(size=n), r.normal(size=m) + shift
+    d, p = ks_2samp(x, y)
+    ref = stats.ks_2samp(x, y, method="exact")
+    assert d == pytest.approx(ref.statistic, abs=1e-12)
+    assert p == pytest.approx(ref.pvalue, rel=1e-6, abs=1e-12)
+
+
+def test_ks_2samp_ties_identical_and_empty_samples():
+    stats = pytest.importorskip("scipy.stats")
+    x = np.array([45.3, 45.4, 45.4, 46.1, 45.9])
+    y = np.array([45.4, 45.4, 46.5, 46.0, np.nan, 47.0])
+    d, p = ks_2samp(x, y)
+    ref = stats.ks_2samp(x, y[np.isfinite(y)], method="exact")
+    assert d == pytest.approx(ref.statistic) and p == pytest.approx(ref.pvalue, rel=1e-6)
+    assert ks_2samp(x, x) == (0.0, 1.0)
+    assert all(math.isnan(v) for v in ks_2samp([], x))
+
+
+def test_zone_attribution_counts_kinds_and_outside():
+    course = SimpleNamespace(
+        zone_kinds=("soft_right", "hard_right", "left", "hard_right"),
+        zone_names=("S1", "R1", "L1", "R2"),
+    )
+    zone = np.array([[0, 1, 1, 2, -1, 3], [1, 1, 3, 3, -1, 0]])
+    assist = np.array([[0, 1, 1, 0, 1, 1], [1, 1, 1, 1, 0, 0]], bool)
+    z = zone_attribution(course, assist, zone)
+    assert z["steps"] == 8 and z["hard_right"] == 7 and z["none"] == 1
+    assert z["soft_right"] == 0 and z["left"] == 0
+    assert z["hard_fraction"] == pytest.approx(7 / 8)
+    assert z["per_zone"] == {"S1": 0, "R1": 4, "L1": 0, "R2": 3}
+    empty = zone_attribution(course, np.zeros_like(assist), zone)
+    assert empty["steps"] == 0 and empty["hard_fraction"] is None
+
+
+def test_zone_attribution_distance_of_stray_steps_to_the_nearest_hard_zone():
+    # a 20 m loop: hard zones [4, 6] and [14, 16] m, a left zone at [8, 9] m
+    course = SimpleNamespace(
+        zone_kinds=("hard_right", "left", "hard_right"),
+        zone_names=("R1", "L1", "R2"),
+        hard=np.array([True, False, True]),
+        zone_s=np.array([5.0, 8.5, 15.0]),
+        zone_before=np.array([1.0, 0.5, 1.0]),
+        zone_after=np.array([1.0, 0.5, 1.0]),
+        line=SimpleNamespace(length=20.0),
+    )
+    progress = np.array([3.7, 5.0, 8.5, 6.4, 19.0, 21.0])  # 21 m wraps to 1 m
+    zone = np.array([-1, 0, 1, -1, -1, -1])
+    z = zone_attribution(course, np.ones(6, bool), zone, progress)
+    assert z["hard_right"] == 1 and z["left"] == 1 and z["none"] == 4
+    # strays: 0.3 m before R1, 2.5 m after R1 (L1), 0.4 m after R1, 3 m after R2, 3 m before R1
+    assert z["outside_hard_max_m"] == pytest.approx(3.0)
+    z = zone_attribution(course, np.array([1, 1, 0, 1, 0, 0], bool), zone, progress)
+    assert z["outside_hard_max_m"] == pytest.approx(0.4)
+
+
+@pytest.mark.parametrize(
+    "changes, match",
+    [
+        (dict(course="moon"), "course"),
+        (dict(n_demos=1), "n_demos"),
+        (dict(n_permutations=0), "n_permutations"),
+        (dict(n_laps=0), "n_laps"),
+        (dict(seconds=0.5), "seconds"),
+        (dict(before_s=-1.0), "before_s"),
+    ],
+)
+def test_config_rejects_bad_values_naming_the_field(changes, match):
+    with pytest.raises(ValueError, match=match):
+        ReproduceConfig(**changes)
+
+
+def test_config_defaults_are_the_papers_protocol():
+    c = ReproduceConfig()
+    assert (c.n_demos, c.n_permutations, c.course_name) == (10, 15, "fig3a")
+    assert (c.model.k_max, c.model.capacity, c.model.tau) == (50, 50, 10)
+    assert c.model.how.l_user == HOW_L_USER and c.model.when == LADConfig().when
+    assert ReproduceConfig(course="real").course_name == "fig3b"
+    q = ReproduceConfig.quick()
+    assert q.n_demos < c.n_demos and q.model.k_max < c.model.k_max
+
+
+def test_to_jsonable_turns_nan_into_null():
+    out = to_jsonable({"a": np.float32(np.nan), "b": np.arange(3), "c": (np.bool_(True), 2.5)})
+    assert json.loads(json.dumps(out)) == {"a": None, "b": [0, 1, 2], "c": [True, 2.5]}
+
+
+def _between(v, lo, hi):
+    return v is None or (lo <= v <= hi)
+
+
+def test_reproduce_command_tiny_run_writes_results_and_figures(tmp_path):
+    """`ladjax reproduce --quick` with tiny settings: the file's structure and sane ranges."""
+    pytest.importorskip("mujoco")
+    pytest.importorskip("matplotlib")
+    from click.testing import CliRunner
+
+    from ladjax.cli import main
+
+    out = tmp_path / "rep"
+    args = ["reproduce", "--quick", "--demos", "3", "--permutations", "2", "--laps", "3"]
+    args += ["--seconds", "30", "--k-max", "3", "--capacity", "8", "--no-adapt", "-o", str(out)]
+    r = CliRunner().invoke(main, args)
+    assert r.exit_code == 0, r.output
+    assert "paper" in r.output and "When: AUC, test phase (mixture)" in r.output
+    s = json.loads((out / "fig3a_results.json").read_text())
+
+    assert s["course"] == "fig3a" and s["config"]["n_demos"] == 3
+    assert len(s["permutations"]) == 2 and all(sorted(p) == [0, 1, 2] for p in s["permutations"])
+    demo = s["demonstrations"]
+    assert demo["n"] == 3 and all(h > 0 for h in demo["help_steps"]), "R1 reached in 30 s"
+
+    for model in ("mixture", "single"):
+        w = s["when_to_help"][model]
+        assert len(w["auc_by_demo"]["median"]) == 3  # 2 training demonstrations + the test
+        for key in ("auc_test_phase", "auc_train_phase", "auc_end_of_training"):
+            assert len(w[key]["values"]) == 2
+            assert all(_between(v, 0.0, 1.0) for v in w[key]["values"])
+        assert w["auc_test_phase"]["median"] is not None
+        hw = s["how_to_help"][model]
+        for part in ("linear", "angular"):
+            assert all(_between(v, 0.0, 2.0) for v in hw["rmse_test_phase"][part]["values"])
+            assert _between(hw["rmse_test_pooled"][part], 0.0, 2.0)
+    assert s["when_to_help"]["single"]["experts"]["max"] == 1
+    assert 1 <= s["when_to_help"]["mixture"]["experts"]["max"] <= 3
+
+    an = s["anticipation"]
+    assert an["n_onsets"] >= 2 and len(an["t_s"]) == len(an["p_help_mean"]) == 71
+    assert all(_between(p, 0.0, 1.0) for p in an["p_help_mean"])
+    assert all(_between(v, 0.0, 1.0) for v in an["action_var_mean"])
+
+    ls = s["lengthscales"]
+    assert len(ls["features"]) == len(ls["when"]) == len(ls["how"]) == 19
+    assert all(v > 0 for v in ls["when"] + ls["how"])
+
+    cl = s["closed_loop"]
+    assert set(cl["lap_time_s"]) == set(CONDITIONS)
+    for c in CONDITIONS:
+        assert len(cl["lap_time_s"][c]["values"]) == 3  # 30 s: no lap completes (null)
+    ks = cl["ks_model_vs_demonstrator"]
+    assert ks["p_value"] is None or 0.0 <= ks["p_value"] <= 1.0
+    mz = cl["model_assistance"]
+    assert mz["steps"] == mz["hard_right"] + mz["soft_right"] + mz["left"] + mz["none"]
+    assert set(s["checks"]) == set(CHECKS)
+    assert all(c["ok"] in (True, False, None) for c in s["checks"].values())
+    assert s["machine"]["backend"] and s["timing"]["total_s"] > 0
+
+    for name in ("fig4_accuracy", "fig5_lap_times", "fig6_lengthscales", "fig12_assistance"):
+        assert (out / f"fig3a_{name}.png").stat().st_size > 5000
+    assert set(s["figures"]) >= {"fig3a_fig5_lap_times.png", "fig3a_fig12_assistance.png"}
+
+
+def test_checks_follow_the_must_show_thresholds():
+    def summary(auc_mix, auc_one, experts, ang, model, demo, impaired, zones):
+        lap = {"model": model, "demonstrator": demo, "impaired": impaired}
+        return {
+            "when_to_help": {
+                "mixture": {"auc_test_phase": {"median": auc_mix}, "experts": {"median": experts}},
+                "single": {"auc_test_phase": {"median": auc_one}},
+            },
+            "how_to_help": {"mixture": {"rmse_test_pooled": {"angular": ang}}},
+            "closed_loop": {
+                "model_over_demonstrator": lap["model"] / lap["demonstrator"],
+                "speedup_impaired_over_model": lap["impaired"] / lap["model"],
+                "model_assistance": zones,
+            },
+        }
+
+    good_z = {"steps": 100, "hard_fraction": 0.95, "soft_right": 0, "left": 0}
+    c = compute_checks(summary(0.99, 0.98, 10, 0.08, 46.4, 46.1, 61.6, good_z))
+    assert all(v["ok"] for v in c.values())
+    bad_z = {"steps": 100, "hard_fraction": 0.85, "soft_right": 2, "left": 0}
+    c = compute_checks(summary(0.96, 0.97, 1, 0.12, 50.0, 46.1, 61.6, bad_z))
+    assert not any(v["ok"] for v in c.values())
