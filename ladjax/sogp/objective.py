@@ -38,6 +38,15 @@ def log_predictive(
     ``y`` is ``(p,)`` for a regressor, ``(1,)`` in ``{-1, +1}`` for a classifier (use
     :func:`ladjax.sogp.update.check_target` to normalise user input).
     """
+    return log_predictive_and_kernel(config, state, params, x, y, exact=exact)[0]
+
+
+def log_predictive_and_kernel(
+    config: SOGPConfig, state: SOGPState, params: SOGPParams, x, y, *, exact: bool = False
+):
+    """``(log_predictive(...), k)`` with ``k`` the ``(M,)`` kernel vector of ``x`` against the
+    active BVs under ``params``: the GP update needs the same vector, so an OIESGP step
+    computes it once (``jax.value_and_grad(..., has_aux=True)``)."""
     sg = jax.lax.stop_gradient
     if exact:
         state = rebuild(config, sg(state), params)
@@ -51,4 +60,4 @@ def log_predictive(
     # k^T C k with C = W^T (cov - I) W held fixed
     s2 = kss + w @ (cov @ w) - w @ w
     s2 = jnp.maximum(s2, jnp.finfo(s2.dtype).eps * kss)
-    return _log_density(config, w @ mean, s2, jnp.exp(params.log_noise), y)
+    return _log_density(config, w @ mean, s2, jnp.exp(params.log_noise), y), k

@@ -32,7 +32,7 @@ from jaxtyping import Array, Bool, Float
 from ladjax.sogp import predict as _predict
 from ladjax.sogp import state as _state
 from ladjax.sogp.config import DeletionScore, KernelName, SOGPConfig, SOGPParams, make_params
-from ladjax.sogp.objective import log_predictive
+from ladjax.sogp.objective import log_predictive, log_predictive_and_kernel
 from ladjax.sogp.rebuild import rebuild
 from ladjax.sogp.sngd import SNGD, SNGDState
 from ladjax.sogp.state import SOGPState, UpdateInfo
@@ -133,7 +133,12 @@ class OIESGP:
         x = check_window(cfg, x, dtype)
         y_n = check_target(cfg, y, dtype)
         theta, _ = self._unravel(state.gp.params)
-        value, grad = jax.value_and_grad(lambda th: self.objective(state, th, x, y_n))(theta)
+
+        def objective(th):
+            params = self._with_theta(state.gp.params, th)
+            return log_predictive_and_kernel(cfg, state.gp, params, x, y_n, exact=self.exact)
+
+        (value, k), grad = jax.value_and_grad(objective, has_aux=True)(theta)
         ok = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(y_n))
         grad = jnp.where(ok, grad, jnp.nan)  # a skipped sample feeds no gradient either
 
@@ -144,7 +149,8 @@ class OIESGP:
             if cfg.refactor_every > 0:
                 refactor_now = (step + 1) % cfg.refactor_every == 0
             step_now = self.sngd.due(step + 1)
-        gp, ginfo = gp_update(cfg, state.gp, x, y, refactor_now=refactor_now)
+        k = jax.lax.stop_gradient(k)  # the forward pass's kernel vector: not computed twice
+        gp, ginfo = gp_update(cfg, state.gp, x, y, refactor_now=refactor_now, k=k)
         opt, oinfo = self.sngd.update(grad, state.opt, step_now=step_now)
 
         def do_rebuild(g):

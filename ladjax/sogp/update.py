@@ -199,7 +199,7 @@ def refactor(state: SOGPState) -> SOGPState:
 
 
 def update(
-    config: SOGPConfig, state: SOGPState, x, y, *, refactor_now=None
+    config: SOGPConfig, state: SOGPState, x, y, *, refactor_now=None, k=None
 ) -> tuple[SOGPState, UpdateInfo]:
     """Assimilate one sample ``(x, y)``; returns ``(new_state, info)``.
 
@@ -214,6 +214,8 @@ def update(
             branch). Under ``vmap`` pass a flag computed from an *unbatched* step counter,
             so that the re-factorisation stays a branch instead of becoming a select that
             runs on every step.
+        k: optional ``kernel_vector(config, state, x)`` computed beforehand (same state and
+            window), e.g. by the OIESGP objective's forward pass.
     """
     dtype = state.mean.dtype
     x = check_window(config, x, dtype)
@@ -228,7 +230,7 @@ def update(
     params = state.params
     noise = jnp.exp(params.log_noise)
     kss = amplitude(params.kernel)
-    k = kernel_vector(config, state, x)
+    k = kernel_vector(config, state, x) if k is None else jnp.where(ok, k, 0.0)
     w = state.inv_sqrt @ k
     gamma = jnp.maximum(kss - w @ w, 0.0)
     sw = state.cov @ w
