@@ -21,8 +21,14 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("ladjax.commands.demo", "Online learning on a synthetic stream (the first job)."),
     "simulate": ("ladjax.commands.simulate", "Simulated wheelchair demonstrations (MJX)."),
     "record": ("ladjax.commands.record", "Record a demonstration (or import a log) to MCAP."),
-    "replay": ("ladjax.commands.replay", "Replay a recording through the step; check it bitwise."),
-    "run": ("ladjax.commands.run", "Run a paired-haptic session on simulated devices."),
+    "replay": (
+        "ladjax.commands.replay",
+        "Replay a recording through the LAD step; check it bitwise.",
+    ),
+    "run": (
+        "ladjax.commands.run",
+        "Run a paired-haptic session with the LAD model (simulated devices).",
+    ),
 }
 
 

@@ -319,8 +319,9 @@ def update(
         step: optional *unbatched* int scalar shared by all configurations (see
             :meth:`ladjax.sogp.OIESGP.update`); passed to the updated expert.
         rows: optional ``kernel_rows(state, x)`` computed beforehand (same state, same ``x``).
-        learn: optional traced bool; ``False`` leaves the state as it is and skips the expert's update in a real branch. Cheaper than a ``lax.cond``
-            around the whole call, which would copy every expert.
+        learn: optional traced bool; ``False`` leaves the state as it is and skips the
+            expert's update in a real branch (cheaper than a ``lax.cond`` around the whole
+            call, which would copy every expert).
     """
     cfg = expert.config
     dtype = state.bv_sum.dtype
