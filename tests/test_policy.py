@@ -370,3 +370,27 @@ def test_truncated_foreign_and_mismatched_model_files_give_clear_errors(tmp_path
     np.savez(tmp_path / "bad.npz", **arrays)
     with pytest.raises(ValueError, match="bv_sum"):
         policy.load_model(tmp_path / "bad.npz")
+
+
+def test_confidence_gate_stops_takeovers_at_the_edge_of_the_data():
+    """Just outside the demonstrated states p is a hair above 0.5 while the action has shrunk
+    to zero: the paper's rule takes over with a stop; the optional variance gate does not."""
+    lab = Label(h=np.True_, a=np.ones(2, np.float32))
+    edge = _obs(99, laser=4.0)
+    outs = {}
+    for gate in (None, 0.5):
+        model = policy.lad(assist_max_var=gate, **SMALL)
+        state = model.init(model.params(jnp.float32))
+        for i in range(40):
+            state, _ = model.step(state, _obs(i % 4), lab)
+        near_state = state
+        fresh = state._replace(window=model.init(model.params(jnp.float32)).window)
+        _, outs[gate] = model.step(fresh, edge)
+        _, near = model.step(near_state, _obs(40 % 4))  # continues the demonstrated cycle
+        assert bool(near.assist), "well inside the data both rules assist"
+    assert float(outs[None].p_help) > 0.5 and np.abs(np.asarray(outs[None].action)).max() < 1e-6
+    assert bool(outs[None].assist)  # the paper's rule: a takeover that stops the chair
+    assert not bool(outs[0.5].assist)
+    np.testing.assert_array_equal(outs[0.5].command, edge.user.command)
+    with pytest.raises(ValueError, match="assist_max_var"):
+        policy.LADConfig(assist_max_var=2.0)

@@ -96,6 +96,11 @@ class LADConfig:
             GP on its BVs, DESIGN §3.3; ``"sites"``: keep what every sample contributed).
         combine: mixture prediction rule, ``"wta"`` (paper eq. 8) or ``"precision"``.
         rate_hz: the learner's sample rate [Hz] (10 in the paper; faster loops decimate).
+        assist_max_var: optional confidence gate (not in the paper; default off): assist only
+            where the How-to-Help latent variance ``V[f(x)]`` is below this fraction of the
+            regressor's prior ``sigma_f^2`` (``how.amplitude``). Near the edge of the data the
+            probit ``p`` can sit a hair above 0.5 while the action has shrunk to zero; the
+            paper's rule then takes over with a stop. ``0.5`` is a reasonable gate.
     """
 
     capacity: int = 50
@@ -112,6 +117,7 @@ class LADConfig:
     rebuild: Literal["bvs", "sites"] = "bvs"
     combine: Literal["wta", "precision"] = "wta"
     rate_hz: float = 10.0
+    assist_max_var: float | None = None
 
     def __post_init__(self):
         for name in ("capacity", "tau", "k_max"):
@@ -134,6 +140,11 @@ class LADConfig:
             raise ValueError(f"combine: expected 'wta' or 'precision', got {self.combine!r}")
         if not np.isfinite(self.rate_hz) or self.rate_hz <= 0:
             raise ValueError(f"rate_hz: must be finite and > 0 [Hz], got {self.rate_hz!r}")
+        g = self.assist_max_var
+        if g is not None and not (np.isfinite(g) and 0 < g <= 1):
+            raise ValueError(
+                f"assist_max_var: expected None or a fraction of sigma_f^2 in (0, 1], got {g!r}"
+            )
 
     @property
     def dim(self) -> int:

@@ -149,6 +149,8 @@ def predict(config: LADConfig, state: LADState, window, *, rows=None) -> PolicyO
     n_when = jnp.sum(state.when.active.astype(jnp.int32))
     n_how = jnp.sum(state.how.active.astype(jnp.int32))
     assist = (n_when > 0) & (n_how > 0) & (p > state.w_h)
+    if config.assist_max_var is not None:
+        assist = assist & (ph.var < config.assist_max_var * config.how.amplitude)
     return PolicyOutput(
         p_help=p,
         help_score=z,
