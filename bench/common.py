@@ -17,15 +17,9 @@ def machine_info() -> dict:
     """CPU model, core count, OS, Python and package versions, JAX devices."""
     import jax
 
-    cpu = platform.processor() or ""
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
+    from ladjax._platform import cpu_model
+
+    cpu = cpu_model()
     gpu = None
     try:
         out = subprocess.run(

@@ -51,13 +51,19 @@ def test_models_load_in_plain_mujoco_and_step(name):
     assert m.nq == 3 and m.opt.gravity.tolist() == [0.0, 0.0, 0.0]
 
 
+# Geometry of the models (no timings): issue 6 asks for "few, large boxes" as walls, and the
+# chair (half width WIDTH / 2) must keep this gap [m] from every wall on the centreline.
+MAX_WALL_BOXES = 16
+SIDE_GAP_M = 0.1
+
+
 @pytest.mark.parametrize("name", COURSES)
 def test_walls_are_boxes_and_the_laser_sees_only_walls(name):
     m, c = _course(name)
     world = [g for g in range(m.ngeom) if m.geom_bodyid[g] == 0]
     types = {int(m.geom_type[g]) for g in world if m.geom_group[g] == 0}
     assert types == {int(mujoco.mjtGeom.mjGEOM_BOX)}
-    assert len(c.walls) <= 16  # model spec (issue 6): "walls are few, large boxes"; not a timing
+    assert len(c.walls) <= MAX_WALL_BOXES
     chair = [g for g in range(m.ngeom) if m.geom_bodyid[g] != 0]
     assert all(m.geom_group[g] != 0 for g in chair)
 
@@ -69,8 +75,7 @@ def test_centreline_is_a_closed_ccw_loop_clear_of_walls(name):
     step = np.diff(np.concatenate([line.points, line.points[:1]]), axis=0)
     assert np.linalg.norm(step, axis=1).max() < 1.5 * line.ds  # continuous, closed
     assert np.sum(line.turn_angle) == pytest.approx(2 * math.pi, abs=1e-9)
-    # the chair (half width 0.25 m) keeps >= 0.1 m from every wall on the centreline
-    assert clearance(line.points, c.walls).min() >= WIDTH / 2 + 0.1
+    assert clearance(line.points, c.walls).min() >= WIDTH / 2 + SIDE_GAP_M
     assert LENGTH > WIDTH
 
 

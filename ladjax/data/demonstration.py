@@ -14,9 +14,7 @@ reads it back and fails with a clear error on a truncated or foreign file.
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
-import zipfile
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -25,6 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float
 
+from ladjax.data.npzfile import read_npz, write_npz
 from ladjax.data.types import (
     AssistantState,
     EnvironmentState,
@@ -200,7 +199,7 @@ def stack_demonstrations(
 
 
 def save_demonstrations(path: str | os.PathLike, demo: Demonstration) -> None:
-    """Write a demonstration (batched or not) to a versioned ``.npz`` file."""
+    """Write a demonstration (batched or not) to a versioned ``.npz`` file, atomically."""
     arrays = {
         "user.velocity": demo.observation.user.velocity,
         "user.command": demo.observation.user.command,
@@ -213,10 +212,7 @@ def save_demonstrations(path: str | os.PathLike, demo: Demonstration) -> None:
     if demo.observation.assistant is not None:
         arrays["assistant.command"] = demo.observation.assistant.command
     header = {"format": FORMAT, "version": FORMAT_VERSION, "metadata": demo.meta}
-    np_arrays = {k: np.asarray(v) for k, v in arrays.items()}
-    np_arrays["__header__"] = np.frombuffer(json.dumps(header, default=list).encode(), np.uint8)
-    with open(path, "wb") as f:
-        np.savez(f, **np_arrays)
+    write_npz(path, header, arrays)
 
 
 def load_demonstrations(path: str | os.PathLike) -> Demonstration:
@@ -226,31 +222,7 @@ def load_demonstrations(path: str | os.PathLike) -> Demonstration:
         FileNotFoundError: if the file does not exist.
         ValueError: if the file is truncated, not a ladjax demonstration, or of a newer version.
     """
-    path = os.fspath(path)
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
-    except FileNotFoundError:
-        raise
-    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as err:
-        raise ValueError(
-            f"{path}: not a readable ladjax demonstration file (truncated or foreign): {err}"
-        ) from err
-    if "__header__" not in data:
-        raise ValueError(f"{path}: not a ladjax demonstration file (no header)")
-    try:
-        header = json.loads(bytes(data.pop("__header__")).decode())
-    except (UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise ValueError(f"{path}: corrupt header in demonstration file") from err
-    if header.get("format") != FORMAT:
-        raise ValueError(
-            f"{path}: not a ladjax demonstration file (format {header.get('format')!r})"
-        )
-    if int(header.get("version", -1)) > FORMAT_VERSION:
-        raise ValueError(
-            f"{path}: demonstration format version {header['version']} is newer than this "
-            f"ladjax supports ({FORMAT_VERSION}); upgrade ladjax"
-        )
+    header, data = read_npz(path, FORMAT, FORMAT_VERSION, "demonstration")
     required = [
         "user.velocity",
         "user.command",

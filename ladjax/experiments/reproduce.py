@@ -41,6 +41,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ladjax._platform import cpu_model
 from ladjax.data import feature_names
 from ladjax.data.window import window_init
 from ladjax.policy import (
@@ -530,21 +531,12 @@ def _gap_to_hard(course, s) -> float:
 
 
 def _machine() -> dict:
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
     dev = jax.devices()[0]
     return {
         "backend": jax.default_backend(),
         "device": getattr(dev, "device_kind", str(dev)),
         "n_devices": jax.device_count(),
-        "cpu": cpu,
+        "cpu": cpu_model(),
         "cpu_count": os.cpu_count(),
         "jax": jax.__version__,
         "python": platform.python_version(),

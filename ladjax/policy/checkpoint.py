@@ -11,15 +11,13 @@ temporary file and an atomic rename, so an interrupted save never leaves a half-
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
-import tempfile
-import zipfile
 
 import jax
 import numpy as np
 
 from ladjax import __version__
+from ladjax.data.npzfile import read_npz, write_npz
 from ladjax.policy.config import ExpertDefaults, LADConfig
 from ladjax.policy.model import LADState, init
 from ladjax.sogp.sngd import SNGD
@@ -68,20 +66,7 @@ def save_model(path: str | os.PathLike, config: LADConfig, state: LADState) -> N
         "dtype": np.asarray(state.w_h).dtype.name,
         "config": config_to_dict(config),
     }
-    arrays["__header__"] = np.frombuffer(json.dumps(header).encode(), np.uint8)
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".ladjax-", suffix=".npz.tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_npz(path, header, arrays)
 
 
 def load_model(path: str | os.PathLike) -> tuple[LADConfig, LADState]:
@@ -94,28 +79,7 @@ def load_model(path: str | os.PathLike) -> tuple[LADConfig, LADState]:
             the first mismatching leaf).
     """
     path = os.fspath(path)
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
-    except FileNotFoundError:
-        raise
-    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as err:
-        raise ValueError(
-            f"{path}: not a readable ladjax model file (truncated or foreign): {err}"
-        ) from err
-    if "__header__" not in data:
-        raise ValueError(f"{path}: not a ladjax model file (no header)")
-    try:
-        header = json.loads(bytes(data.pop("__header__")).decode())
-    except (UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise ValueError(f"{path}: corrupt header in model file") from err
-    if header.get("format") != FORMAT:
-        raise ValueError(f"{path}: not a ladjax model file (format {header.get('format')!r})")
-    if int(header.get("version", -1)) > FORMAT_VERSION:
-        raise ValueError(
-            f"{path}: model format version {header['version']} is newer than this ladjax "
-            f"supports ({FORMAT_VERSION}); upgrade ladjax"
-        )
+    header, data = read_npz(path, FORMAT, FORMAT_VERSION, "model")
     try:
         config = config_from_dict(header["config"])
     except (KeyError, TypeError, ValueError) as err:

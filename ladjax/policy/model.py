@@ -146,8 +146,7 @@ def predict(config: LADConfig, state: LADState, window, *, rows=None) -> PolicyO
     ph = how.predict(state.how, window, rows=rh)
     z = pw.mean[0] / jnp.sqrt(pw.var + pw.noise)
     p = ndtr(z)
-    n_when = jnp.sum(state.when.active.astype(jnp.int32))
-    n_how = jnp.sum(state.how.active.astype(jnp.int32))
+    n_when, n_how = count_experts(state)
     assist = (n_when > 0) & (n_how > 0) & (p > state.w_h)
     if config.assist_max_var is not None:
         assist = assist & (ph.var < config.assist_max_var * config.how.amplitude)

@@ -36,7 +36,14 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from ladjax.data.demonstration import Demonstration
 from ladjax.policy import metrics
 from ladjax.policy.config import LADConfig, LADParams
-from ladjax.policy.model import LADState, PolicyOutput, init, log_likelihood, step
+from ladjax.policy.model import (
+    LADState,
+    PolicyOutput,
+    count_experts,
+    init,
+    log_likelihood,
+    step,
+)
 from ladjax.policy.replay import _as_batch, _scan_demos
 
 # Which parts of a LADState carry the configuration axis (the rest depends only on the data).
@@ -169,8 +176,7 @@ def _sweep(config: LADConfig, params: LADParams, train: Demonstration, test: Dem
         _, out_test = _scan_demos(fn, states, test, False, config.tau, config.dim)
         te = _score(out_test, test)
         result.update({f"{k}_test": v for k, v in te.items()})
-    n_when = jnp.sum(states.when.active, axis=-1).astype(jnp.int32)
-    n_how = jnp.sum(states.how.active, axis=-1).astype(jnp.int32)
+    n_when, n_how = count_experts(states)
     result.update(experts_when=n_when, experts_how=n_how)
     return result
 

@@ -1,0 +1,79 @@
+"""Versioned ``.npz`` files: named arrays plus a JSON header with a format name and version.
+
+Shared by the demonstration files (:mod:`ladjax.data.demonstration`) and the saved models
+(:mod:`ladjax.policy.checkpoint`). Writing goes through a temporary file and an atomic
+rename, so an interrupted write never leaves a half-written file behind; reading turns a
+truncated, foreign or too-new file into a ``ValueError`` that says which.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import zipfile
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+_HEADER = "__header__"
+
+
+def write_npz(path: str | os.PathLike, header: Mapping[str, Any], arrays: Mapping[str, Any]):
+    """Write ``arrays`` and the JSON ``header`` (which carries ``format`` and ``version``)."""
+    out = {k: np.asarray(v) for k, v in arrays.items()}
+    out[_HEADER] = np.frombuffer(json.dumps(dict(header), default=list).encode(), np.uint8)
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".ladjax-", suffix=".npz.tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, **out)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def read_npz(
+    path: str | os.PathLike, fmt: str, version: int, what: str
+) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """Read a file written by :func:`write_npz`: ``(header, arrays)``.
+
+    Args:
+        fmt: the expected ``header["format"]``.
+        version: the newest format version this reader understands.
+        what: the kind of file, for messages ("demonstration", "model").
+
+    Raises:
+        FileNotFoundError: if the file does not exist.
+        ValueError: if it is truncated, foreign, has a corrupt header or a newer version.
+    """
+    path = os.fspath(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except FileNotFoundError:
+        raise
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as err:
+        raise ValueError(
+            f"{path}: not a readable ladjax {what} file (truncated or foreign): {err}"
+        ) from err
+    if _HEADER not in data:
+        raise ValueError(f"{path}: not a ladjax {what} file (no header)")
+    try:
+        header = json.loads(bytes(data.pop(_HEADER)).decode())
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise ValueError(f"{path}: corrupt header in {what} file") from err
+    if header.get("format") != fmt:
+        raise ValueError(f"{path}: not a ladjax {what} file (format {header.get('format')!r})")
+    if int(header.get("version", -1)) > version:
+        raise ValueError(
+            f"{path}: {what} format version {header['version']} is newer than this ladjax "
+            f"supports ({version}); upgrade ladjax"
+        )
+    return header, data
