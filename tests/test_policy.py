@@ -113,6 +113,21 @@ def test_step_compiles_at_most_twice_and_never_after():
     assert compile_count(model.step) == 2
 
 
+def test_donated_learning_step_updates_the_experts_in_place():
+    # A learning step writes one expert per mixture; with donation XLA must not copy the
+    # (K_max, capacity + 1, ...) expert arrays to do it (that doubled the step's cost).
+    import re
+
+    model = policy.lad(donate=True, **SMALL)
+    state = model.init(model.params(jnp.float32))
+    label = Label(h=np.True_, a=np.ones(2, np.float32))
+    hlo = model.step.jitted.lower(state, _obs(0), label).compile().as_text()
+    entry = hlo[hlo.index("ENTRY") :]
+    lead = f"{SMALL['k_max']},{SMALL['capacity'] + 1}"
+    copies = re.findall(rf"= \w+\[{lead}[\d,]*\]\{{[^}}]*\}} copy\(", entry)
+    assert copies == []
+
+
 @pytest.mark.parametrize(
     "bad, match",
     [

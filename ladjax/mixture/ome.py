@@ -356,6 +356,10 @@ def update(
     if rebuilt is not None:
         s = jax.lax.cond(rebuilt, lambda: bv_sum(cfg, expert.gp(new)), lambda: s)
 
+    # A non-finite basis-vector sum would poison routing: keep the old expert instead. (The
+    # dependency on ``s`` also lets XLA update the experts in place: every read of the old
+    # expert is then ordered before the write, so no copy of the mixture is needed.)
+    commit = commit & jnp.isfinite(s)
     experts = _put(state.experts, k, new, commit)
     new_state = MixtureState(
         experts=experts,

@@ -207,6 +207,13 @@ def step(
         a = label.a.astype(dtype)
         # A held (non-finite) input is not learned from: a NaN target makes the experts skip.
         y = jnp.where(win.valid, jnp.where(h, 1.0, -1.0), jnp.nan).astype(dtype)
+        # Nor is a sample on which a mixture's own prediction came out non-finite. Making the
+        # targets depend on the predictions also orders every read of the experts before
+        # their in-place update: without it XLA copies both mixtures' bases and covariances
+        # (about 12 MB at K_max = 50) on every learning step.
+        y = jnp.where(jnp.isfinite(out.help_score), y, jnp.nan)
+        how_ok = jnp.isfinite(out.action_var) & jnp.all(jnp.isfinite(out.action))
+        a = jnp.where(how_ok, a, jnp.nan)
         when_state, _ = when.update(state.when, x, y, step=state.n_labelled, rows=rows[0])
         learn_how = h & win.valid
         how_state, _ = how.update(state.how, x, a, step=state.n_help, rows=rows[1], learn=learn_how)
