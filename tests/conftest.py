@@ -30,6 +30,30 @@ def compile_count(jitted) -> int:
     return jitted._cache_size()
 
 
+def count_primitive(closed_jaxpr, name: str) -> int:
+    """How many equations of primitive ``name`` a (closed) jaxpr holds, sub-jaxprs included."""
+
+    def subs(value):
+        if hasattr(value, "eqns"):
+            yield value
+        elif hasattr(value, "jaxpr") and hasattr(value.jaxpr, "eqns"):
+            yield value.jaxpr
+        elif isinstance(value, tuple | list):
+            for v in value:
+                yield from subs(v)
+
+    def count(jx):
+        n = 0
+        for e in jx.eqns:
+            n += e.primitive.name == name
+            for v in e.params.values():
+                for sub in subs(v):
+                    n += count(sub)
+        return n
+
+    return count(closed_jaxpr.jaxpr if hasattr(closed_jaxpr, "jaxpr") else closed_jaxpr)
+
+
 @pytest.fixture
 def rng():
     import numpy as np

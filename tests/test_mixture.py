@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import compile_count
+from conftest import compile_count, count_primitive
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -228,6 +228,36 @@ def test_bv_sum_recomputed_after_oiesgp_rebuilds(rng):
     ls = np.asarray(state.experts.gp.params.kernel.log_lengthscale)
     assert np.any(np.abs(ls[np.asarray(state.active)] - np.log(1.0)) > 1e-6)
     np.testing.assert_allclose(state.bv_sum, ome.bv_sums(state), rtol=1e-10, atol=1e-10)
+
+
+def test_vmapped_bv_sum_recompute_follows_the_shared_schedule(rng):
+    # Under vmap with a shared step counter the O(capacity^2) recompute of S after a rebuild
+    # must stay a real branch (a select would run it on every step of every configuration),
+    # and S must still equal the recomputed sum in every configuration.
+    learner = sogp.oiesgp_regressor(capacity=6, tau=2, dim=2)
+    ome = mixture.mixture(learner, k_max=3)
+    base = learner.params(lengthscale=1.0, amplitude=0.3, noise=0.05)
+    params = jax.vmap(lambda ln: base._replace(log_noise=ln))(jnp.log(jnp.linspace(0.02, 0.1, 4)))
+    states = jax.vmap(lambda p: ome.init(p, w_gen=0.3))(params)
+    x0 = jnp.zeros((2, 2))
+    mix = jax.vmap(lambda s, t: ome.update(s, x0, 0.5, step=t), in_axes=(0, None))
+    expert = jax.vmap(lambda s, t: learner.update(s, x0, 0.5, step=t), in_axes=(0, None))
+    one = jax.tree_util.tree_map(lambda a: a[:, 0], states.experts)
+    n_mix = count_primitive(jax.make_jaxpr(mix)(states, jnp.int32(0)), "cond")
+    n_expert = count_primitive(jax.make_jaxpr(expert)(one, jnp.int32(0)), "cond")
+    assert n_mix == n_expert + 1
+
+    xs = jnp.asarray(rng.normal(size=(150, 2, 2)) * 2.0)
+    ys = jnp.asarray(rng.normal(size=150))
+
+    def body(s, txy):
+        t, x, y = txy
+        s, info = jax.vmap(lambda s: ome.update(s, x, y, step=t))(s)
+        return s, info.expert_info.stepped
+
+    states, stepped = jax.jit(lambda s: jax.lax.scan(body, s, (jnp.arange(150), xs, ys)))(states)
+    assert int(np.sum(stepped)) > 0
+    np.testing.assert_allclose(states.bv_sum, jax.vmap(ome.bv_sums)(states), rtol=1e-10, atol=1e-10)
 
 
 def test_routing_and_update_compile_once(rng):

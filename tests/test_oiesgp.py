@@ -5,6 +5,7 @@ import jax.flatten_util
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import count_primitive
 from hypothesis import given
 from hypothesis import strategies as st
 from scipy.stats import rankdata
@@ -312,29 +313,10 @@ def test_vmapped_schedule_is_unbatched():
     x, y = jnp.zeros((TAU, D)), jnp.float32(0.5)
     f = jax.vmap(lambda s, t: model.update(s, x, y, step=t), in_axes=(0, None))
     jaxpr = jax.make_jaxpr(f)(states, jnp.int32(0))
-
-    def subs(value):
-        if hasattr(value, "eqns"):
-            yield value
-        elif hasattr(value, "jaxpr") and hasattr(value.jaxpr, "eqns"):
-            yield value.jaxpr
-        elif isinstance(value, tuple | list):
-            for v in value:
-                yield from subs(v)
-
-    def count(jx, name):
-        n = 0
-        for e in jx.eqns:
-            n += e.primitive.name == name
-            for v in e.params.values():
-                for sub in subs(v):
-                    n += count(sub, name)
-        return n
-
     # deletion (batched size) may become a select; the SNGD step, rebuild, refactor must not
-    assert count(jaxpr.jaxpr, "cond") >= 3
+    assert count_primitive(jaxpr, "cond") >= 3
     batched = jax.vmap(lambda s: model.update(s, x, y), in_axes=0)
-    assert count(jax.make_jaxpr(batched)(states).jaxpr, "cond") < count(jaxpr.jaxpr, "cond")
+    assert count_primitive(jax.make_jaxpr(batched)(states), "cond") < count_primitive(jaxpr, "cond")
     # and the result equals separate runs
     out, _ = jax.jit(f)(states, jnp.int32(0))
     one, _ = model.update(jax.tree_util.tree_map(lambda a: a[3], states), x, y, step=jnp.int32(0))

@@ -87,6 +87,13 @@ class _Expert:
     def rebuilt(self, info) -> Bool[Array, ""] | None:
         return info.stepped if self.kind == "oiesgp" else None
 
+    def rebuild_due(self, step) -> Bool[Array, ""] | None:
+        """Whether the shared schedule lets a rebuild happen after sample ``step`` (``None``
+        without a shared step or a rebuilding expert): the predicate the OIESGP branches on."""
+        if self.kind != "oiesgp" or step is None:
+            return None
+        return self.learner.sngd.due(jnp.asarray(step) + 1)
+
 
 def _adapt(learner) -> _Expert:
     if isinstance(learner, OIESGP):
@@ -354,7 +361,15 @@ def update(
     s = _bv_sum_step(cfg, state.bv_sum[k], expert.gp(old), x_safe, k_x[k], ginfo)
     rebuilt = expert.rebuilt(einfo)
     if rebuilt is not None:
-        s = jax.lax.cond(rebuilt, lambda: bv_sum(cfg, expert.gp(new)), lambda: s)
+        # Branch on the shared schedule where there is one: under ``vmap`` over
+        # configurations ``rebuilt`` is batched, and a cond on it would become a select that
+        # recomputes the O(capacity^2) sum on every step of every configuration.
+        due = expert.rebuild_due(step)
+        s = jax.lax.cond(
+            rebuilt if due is None else due,
+            lambda: jnp.where(rebuilt, bv_sum(cfg, expert.gp(new)), s),
+            lambda: s,
+        )
 
     # A non-finite basis-vector sum would poison routing: keep the old expert instead. (The
     # dependency on ``s`` also lets XLA update the experts in place: every read of the old
