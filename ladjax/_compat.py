@@ -1,6 +1,10 @@
-"""Small shims over JAX APIs that moved between releases."""
+"""Small shims over JAX APIs that moved between releases, and the XLA options ladjax compiles
+its entry points with."""
 
 from __future__ import annotations
+
+import functools
+import os
 
 import jax
 
@@ -13,3 +17,46 @@ except AttributeError:  # pragma: no cover - depends on the installed JAX
 def is_tracer(x) -> bool:
     """``x`` is an abstract value being traced (inside ``jit``/``vmap``/``grad``)."""
     return isinstance(x, Tracer)
+
+
+_FAST_CPU = {"xla_cpu_experimental_ynn_fusion_type": ""}
+
+
+@functools.cache
+def compiler_options() -> dict[str, str]:
+    """XLA compile options for ladjax's jitted entry points (``lad``, ``replay``, ``sweep``).
+
+    XLA's CPU backend hands some reductions to YNNPACK ("ynn fusions"). For the kernel rows
+    of the mixtures (a sum over ``d = 19`` inputs for every BV of every expert) those run
+    about 1.5 x slower than XLA's own loops, so ladjax turns them off: a LAD step at
+    ``K_max = 50`` assists in 1.3 instead of 2.0 ms on the project's CPU. The options are
+    probed once (lazily, so importing ladjax does not start a JAX backend) and dropped where
+    the installed jaxlib does not know them; set ``LADJAX_XLA_DEFAULTS=1`` to keep XLA's
+    defaults. Pass them to your own ``jax.jit(..., compiler_options=compiler_options())``.
+    """
+    if os.environ.get("LADJAX_XLA_DEFAULTS", "") not in ("", "0"):
+        return {}
+    try:
+        jax.jit(lambda x: x + 1, compiler_options=_FAST_CPU).lower(1.0).compile()
+    except Exception:  # pragma: no cover - depends on the installed jaxlib
+        return {}
+    return dict(_FAST_CPU)
+
+
+def lazy_jit(fun=None, **jit_kwargs):
+    """``jax.jit(fun, **jit_kwargs, compiler_options=compiler_options())``, built on the first
+    call (a decorator, usable as ``@lazy_jit`` or ``@lazy_jit(static_argnames=...)``)."""
+    if fun is None:
+        return functools.partial(lazy_jit, **jit_kwargs)
+
+    @functools.cache
+    def jitted():
+        return jax.jit(fun, **jit_kwargs, compiler_options=compiler_options())
+
+    @functools.wraps(fun)
+    def call(*args, **kwargs):
+        return jitted()(*args, **kwargs)
+
+    call._cache_size = lambda: jitted()._cache_size()
+    call.lower = lambda *a, **k: jitted().lower(*a, **k)
+    return call

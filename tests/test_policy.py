@@ -128,6 +128,21 @@ def test_donated_learning_step_updates_the_experts_in_place():
     assert copies == []
 
 
+def test_step_compiles_with_ladjax_xla_options():
+    # lad() compiles with ladjax.compiler_options(): on this jaxlib, no YNNPACK fusions (they
+    # made routing about 1.5 x slower on CPU).
+    from ladjax._compat import compiler_options
+
+    if not compiler_options():
+        pytest.skip("the installed jaxlib has no such option (or LADJAX_XLA_DEFAULTS is set)")
+    model = policy.lad(**SMALL)
+    state = model.init(model.params(jnp.float32))
+    hlo = model.step.jitted.lower(state, _obs(0), None).compile().as_text()
+    assert "__ynn_fusion" not in hlo
+    plain = jax.jit(lambda s, o: policy.step(model.config, s, o)).lower(state, _obs(0))
+    assert "__ynn_fusion" in plain.compile().as_text()  # so the check above can fail
+
+
 @pytest.mark.parametrize(
     "bad, match",
     [

@@ -29,6 +29,7 @@ import jax.numpy as jnp
 from jax.scipy.special import log_ndtr, ndtr
 from jaxtyping import Array, Bool, Float, Int
 
+from ladjax._compat import compiler_options
 from ladjax.data.types import Label, Observation, features
 from ladjax.data.validate import validate_label, validate_observation
 from ladjax.data.window import WindowState, window_init, window_push
@@ -294,7 +295,11 @@ def lad(config: LADConfig | None = None, *, donate: bool = False, **changes) -> 
         raise TypeError(f"config: expected ladjax.policy.LADConfig, got {type(config).__name__}")
     if changes:
         config = config.replace(**changes)
-    jitted = jax.jit(functools.partial(step, config), donate_argnums=(0,) if donate else ())
+    jitted = jax.jit(
+        functools.partial(step, config),
+        donate_argnums=(0,) if donate else (),
+        compiler_options=compiler_options(),
+    )
 
     @functools.wraps(step)
     def bound_step(state, obs, label=None):
@@ -307,6 +312,6 @@ def lad(config: LADConfig | None = None, *, donate: bool = False, **changes) -> 
         config=config,
         init=functools.partial(init, config),
         step=bound_step,
-        predict=jax.jit(functools.partial(predict, config)),
+        predict=jax.jit(functools.partial(predict, config), compiler_options=compiler_options()),
         params=config.params,
     )

@@ -14,6 +14,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
+from ladjax._compat import lazy_jit
 from ladjax.data.demonstration import Demonstration
 from ladjax.data.window import window_init
 from ladjax.policy.config import LADConfig
@@ -53,7 +54,7 @@ def _scan_demos(step_fn, state, demo: Demonstration, learn: bool, tau: int, dim:
     return jax.lax.scan(one_demo, state, xs)
 
 
-@functools.partial(jax.jit, static_argnames=("config", "learn"))
+@lazy_jit(static_argnames=("config", "learn"))
 def _replay(config, state, demo, learn):
     fn = functools.partial(step, config)
     return _scan_demos(fn, state, demo, learn, config.tau, config.dim)

@@ -33,6 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from ladjax._compat import lazy_jit
 from ladjax.data.demonstration import Demonstration
 from ladjax.policy import metrics
 from ladjax.policy.config import LADConfig, LADParams
@@ -160,7 +161,7 @@ def _keep(out: PolicyOutput) -> PolicyOutput:
     return out._replace(command=zero, n_experts_when=zero, n_experts_how=zero, valid=zero)
 
 
-@functools.partial(jax.jit, static_argnames=("config",))
+@lazy_jit(static_argnames=("config",))
 def _sweep(config: LADConfig, params: LADParams, train: Demonstration, test: Demonstration):
     vstep = batched_step(config)
 
