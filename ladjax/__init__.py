@@ -8,5 +8,6 @@ sit on top.
 __version__ = "0.1.0"
 
 from ladjax import data, kernels, sogp
+from ladjax._compat import compiler_options
 
-__all__ = ["__version__", "data", "kernels", "sogp"]
+__all__ = ["__version__", "compiler_options", "data", "kernels", "sogp"]
