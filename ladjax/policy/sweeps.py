@@ -17,6 +17,10 @@ arguments). To test sharding on one machine, force host devices before JAX start
 demonstrations, so they stay unbatched inside the ``vmap``; the experts' SNGD/rebuild
 predicate is then a real branch rather than a select that would run every rebuild on every
 step.
+
+**Compilation on a GPU.** With XLA's default GPU autotuning the first call of a sweep took
+minutes on an H100 (XLA warns of very slow compiles of loop fusions); with
+``XLA_FLAGS=--xla_gpu_autotune_level=0`` set before JAX starts it took 17 s.
 """
 
 from __future__ import annotations
