@@ -57,6 +57,4 @@ def lazy_jit(fun=None, **jit_kwargs):
     def call(*args, **kwargs):
         return jitted()(*args, **kwargs)
 
-    call._cache_size = lambda: jitted()._cache_size()
-    call.lower = lambda *a, **k: jitted().lower(*a, **k)
     return call

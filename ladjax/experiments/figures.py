@@ -36,6 +36,16 @@ def _band(ax, rows, label, color, style="-"):
     ax.fill_between(x, lo, hi, color=color, alpha=0.18, lw=0)
 
 
+def _by_demo(ax, n: int, ylabel: str, title: str, legend_loc: str, span_label=None) -> None:
+    """Axes of a per-demonstration panel: the test phase (demonstration ``n``) shaded."""
+    ax.axvspan(n - 0.5, n + 0.5, color="0.9", zorder=0, label=span_label)
+    ax.set_xlabel("demonstration")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.set_xticks(range(1, n + 1))
+    ax.legend(fontsize=7, loc=legend_loc)
+
+
 def fig4_accuracy(summary: dict, arrays: dict, path) -> None:
     """Fig. 4: (a) AUC and (b) RMSE by demonstration (the last one is the test phase),
     (c) mean ``p(h)`` and ``V[f]`` around assistance onsets (test phase)."""
@@ -46,25 +56,15 @@ def fig4_accuracy(summary: dict, arrays: dict, path) -> None:
     if "single_auc_by_demo" in arrays:
         _band(ax, arrays["single_auc_by_demo"], "single expert", "C3", "--")
     n = arrays["mixture_auc_by_demo"].shape[1]
-    ax.axvspan(n - 0.5, n + 0.5, color="0.9", zorder=0, label="test phase")
-    ax.set_xlabel("demonstration")
-    ax.set_ylabel("AUC of p(h = 1 | x)")
-    ax.set_title("(a) When-to-Help")
-    ax.set_xticks(range(1, n + 1))
-    ax.legend(fontsize=7, loc="lower right")
+    _by_demo(ax, n, "AUC of p(h = 1 | x)", "(a) When-to-Help", "lower right", "test phase")
     ax = axes[1]
     r = arrays["mixture_rmse_by_demo"]
     _band(ax, r[..., 1], "angular [rad/s]", "C1")
     _band(ax, r[..., 0], "linear [m/s]", "C2")
     if "single_rmse_by_demo" in arrays:
         _band(ax, arrays["single_rmse_by_demo"][..., 1], "angular, single expert", "C3", "--")
-    ax.axvspan(n - 0.5, n + 0.5, color="0.9", zorder=0)
     ax.axhline(0.07, color="0.4", lw=0.8, ls=":", label="paper, angular (≈0.07)")
-    ax.set_xlabel("demonstration")
-    ax.set_ylabel("RMSE over h = 1")
-    ax.set_title("(b) How-to-Help")
-    ax.set_xticks(range(1, n + 1))
-    ax.legend(fontsize=7, loc="upper right")
+    _by_demo(ax, n, "RMSE over h = 1", "(b) How-to-Help", "upper right")
     ax = axes[2]
     t = arrays["onset_t"]
     import warnings

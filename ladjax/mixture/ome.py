@@ -92,7 +92,7 @@ class _Expert:
         without a shared step or a rebuilding expert): the predicate the OIESGP branches on."""
         if self.kind != "oiesgp" or step is None:
             return None
-        return self.learner.sngd.due(jnp.asarray(step) + 1)
+        return self.learner.rebuild_due(step)
 
 
 def _adapt(learner) -> _Expert:

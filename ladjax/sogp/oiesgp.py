@@ -148,7 +148,7 @@ class OIESGP:
             step = jnp.asarray(step)
             if cfg.refactor_every > 0:
                 refactor_now = (step + 1) % cfg.refactor_every == 0
-            step_now = self.sngd.due(step + 1)
+            step_now = self.rebuild_due(step)
         k = jax.lax.stop_gradient(k)  # the forward pass's kernel vector: not computed twice
         gp, ginfo = gp_update(cfg, state.gp, x, y, refactor_now=refactor_now, k=k)
         opt, oinfo = self.sngd.update(grad, state.opt, step_now=step_now)
@@ -173,6 +173,12 @@ class OIESGP:
             rebuild_shift=shift,
         )
         return OIESGPState(gp=gp, opt=opt), info
+
+    def rebuild_due(self, step) -> Bool[Array, ""]:
+        """Whether the shared schedule lets an SNGD step (and so a rebuild) happen after the
+        sample that ``step`` samples preceded: the predicate ``update(..., step=)`` branches
+        on, unbatched under ``vmap`` when ``step`` is."""
+        return self.sngd.due(jnp.asarray(step) + 1)
 
     def predict(self, state: OIESGPState, x):
         """Posterior at window ``x`` with the model's (averaged) hyper-parameters."""
