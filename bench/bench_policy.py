@@ -73,6 +73,7 @@ def _fill(cfg, mix, params, w_gen, centres, targets_fn, seed):
         usage=jnp.full(k, n, jnp.int32),
         n_seen=jnp.asarray(k * n, jnp.int32),
     )
+    state = mix.sync_routing(state)
     return state._replace(bv_sum=mix.bv_sums(state)), int(size.min())
 
 

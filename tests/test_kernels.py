@@ -47,6 +47,22 @@ def test_gram_positive_definite_and_unit_diagonal(x, ls, amp, rho):
     np.linalg.cholesky(k)
 
 
+@given(windows, st.lists(positive, min_size=D, max_size=D), positive, st.floats(0.5, 3.0))
+def test_slot_last_rows_equal_the_kernel(x, ls, amp, rho):
+    """The routing layout ``(..., tau, d, m)`` gives the kernel's own values (float64)."""
+    x = jnp.asarray(x)
+    slot_last = jnp.moveaxis(x[None, :-1], 1, -1)  # (1, tau, d, N - 1): a batch of one basis
+    p = kernels.recursive_ard_params(np.array(ls), amp, rho, dtype=jnp.float64)
+    got = kernels.recursive_ard_slot_rows(p, slot_last, x[-1])
+    want = kernels.cross(kernels.recursive_ard, p, x[:-1], x[-1])
+    np.testing.assert_allclose(got[0], want, rtol=1e-13, atol=1e-300)
+    for shape in [(D,), (TAU, D)]:
+        pa = kernels.ard_params(np.full(shape, ls[0]), amp, dtype=jnp.float64)
+        got = kernels.ard_slot_rows(pa, slot_last, x[-1])
+        want = kernels.cross(kernels.ard, pa, x[:-1], x[-1])
+        np.testing.assert_allclose(got[0], want, rtol=1e-13, atol=1e-300)
+
+
 def test_cross_matches_gram_and_ard_shapes():
     x = jnp.asarray(np.random.default_rng(0).normal(size=(N, TAU, D)))
     p = kernels.recursive_ard_params(1.3, 0.1, 1.01, dim=D, dtype=jnp.float64)

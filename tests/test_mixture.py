@@ -175,6 +175,13 @@ _LEARNER = sogp.regressor(capacity=_CAP, tau=_TAU, dim=_DIM)
 _OME = mixture.mixture(_LEARNER, k_max=_KMAX)
 
 
+def assert_routing_in_step(ome, state):
+    """The routing copy of the bases equals the experts' bases, slot axis last (exactly)."""
+    gp = getattr(state.experts, "gp", state.experts)  # OIESGPState or SOGPState
+    want = np.moveaxis(np.asarray(gp.basis), -3, -1)
+    np.testing.assert_array_equal(np.asarray(state.route_basis), want)
+
+
 @jax.jit
 def _run_small(params, w_gen, xs, ys):
     state = _OME.init(params, w_gen=w_gen)
@@ -195,6 +202,7 @@ def test_bv_sum_incremental_equals_recomputed(seed, w_gen, lengthscale, eps, spr
     params = _LEARNER.params(lengthscale=lengthscale, amplitude=0.2, noise=0.05, eps=eps)
     state, infos = _run_small(params, jnp.asarray(w_gen), xs, ys)
     np.testing.assert_allclose(state.bv_sum, _OME.bv_sums(state), rtol=1e-10, atol=1e-10)
+    assert_routing_in_step(_OME, state)
     # Bounds: experts <= K_max, BVs <= capacity, every sample routed once.
     assert int(state.active.sum()) <= _KMAX
     assert int(jnp.max(state.experts.size)) <= _CAP
@@ -228,6 +236,35 @@ def test_bv_sum_recomputed_after_oiesgp_rebuilds(rng):
     ls = np.asarray(state.experts.gp.params.kernel.log_lengthscale)
     assert np.any(np.abs(ls[np.asarray(state.active)] - np.log(1.0)) > 1e-6)
     np.testing.assert_allclose(state.bv_sum, ome.bv_sums(state), rtol=1e-10, atol=1e-10)
+    assert_routing_in_step(ome, state)
+
+
+def test_routing_copy_follows_classifier_rebuilds_skips_and_hand_edits(rng):
+    # A classifier's rebuild re-runs the online update over its BVs; non-finite samples and
+    # learn=False must leave the copy as it was; a hand edit is re-synced by sync_routing.
+    learner = sogp.oiesgp_classifier(capacity=5, tau=2, dim=2)
+    ome = mixture.mixture(learner, k_max=3)
+    params = learner.params(lengthscale=1.0, amplitude=1.0, noise=0.1)
+    xs = rng.normal(size=(160, 2, 2)) * 2.0
+    xs[::17] = np.nan
+    ys = np.where(xs[:, -1, 0] > 0, 1.0, -1.0)
+    learn = jnp.asarray(np.arange(160) % 5 != 0)
+
+    def body(s, txyl):
+        t, x, y, lr = txyl
+        s, info = ome.update(s, x, y, step=t, learn=lr)
+        return s, info.expert_info.stepped
+
+    state = ome.init(params, w_gen=0.3)
+    state, stepped = jax.jit(lambda s: jax.lax.scan(body, s, (jnp.arange(160), xs, ys, learn)))(
+        state
+    )
+    assert int(np.sum(stepped)) > 0 and int(state.active.sum()) >= 2
+    assert_routing_in_step(ome, state)
+    edited = state._replace(experts=jax.tree_util.tree_map(lambda a: a[::-1], state.experts))
+    with pytest.raises(AssertionError):
+        assert_routing_in_step(ome, edited)
+    assert_routing_in_step(ome, ome.sync_routing(edited))
 
 
 def test_vmapped_bv_sum_recompute_follows_the_shared_schedule(rng):
@@ -258,6 +295,7 @@ def test_vmapped_bv_sum_recompute_follows_the_shared_schedule(rng):
     states, stepped = jax.jit(lambda s: jax.lax.scan(body, s, (jnp.arange(150), xs, ys)))(states)
     assert int(np.sum(stepped)) > 0
     np.testing.assert_allclose(states.bv_sum, jax.vmap(ome.bv_sums)(states), rtol=1e-10, atol=1e-10)
+    assert_routing_in_step(ome, states)
 
 
 def test_routing_and_update_compile_once(rng):

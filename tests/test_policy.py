@@ -372,6 +372,9 @@ def test_save_load_round_trip_in_a_fresh_process(tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     cfg2, state2 = policy.load_model(path)
     assert cfg2 == cfg
+    # the routing copy of the bases is derived data: not stored, re-derived on load
+    with np.load(path) as z:
+        assert not [k for k in z.files if "route_basis" in k]
     for a, b in zip(jax.tree.leaves(state), jax.tree.leaves(state2), strict=True):
         np.testing.assert_array_equal(a, b)
 

@@ -2,7 +2,13 @@
 
 from ladjax.kernels.matrices import KernelFn, cross, gram
 from ladjax.kernels.params import ARDParams, RecursiveARDParams, ard_params, recursive_ard_params
-from ladjax.kernels.recursive_ard import amplitude, ard, recursive_ard
+from ladjax.kernels.recursive_ard import (
+    amplitude,
+    ard,
+    ard_slot_rows,
+    recursive_ard,
+    recursive_ard_slot_rows,
+)
 
 __all__ = [
     "ARDParams",
@@ -11,8 +17,10 @@ __all__ = [
     "amplitude",
     "ard",
     "ard_params",
+    "ard_slot_rows",
     "cross",
     "gram",
     "recursive_ard",
     "recursive_ard_params",
+    "recursive_ard_slot_rows",
 ]

@@ -59,6 +59,40 @@ def ard(
     return jnp.exp(params.log_amplitude) * jnp.exp(-0.5 * sq)
 
 
+def recursive_ard_slot_rows(
+    params: RecursiveARDParams,
+    basis: Float[Array, "... tau d m"],
+    x: Float[Array, "tau d"],
+) -> Float[Array, "... m"]:
+    """``recursive_ard(params, basis[..., j], x)`` for every slot ``j`` of a basis stored
+    slot-last, ``(..., tau, d, m)``.
+
+    The same arithmetic as :func:`recursive_ard` over a ``(m, tau, d)`` basis (equal up to
+    the order of the sum over ``d``), laid out so that the reduction over the ``d`` features
+    runs across contiguous slots: on a CPU this vectorises where the feature-minor layout
+    does not (about 3x faster at ``m = 51, tau = 10, d = 19``).
+    """
+    diff = (basis - x[..., None]) * jnp.exp(-params.log_lengthscale)[:, None]
+    sq = jnp.sum(diff * diff, axis=-2)  # (..., tau, m)
+    inv_rho = jnp.exp(-params.log_rho)
+    kappa = jnp.ones(sq.shape[:-2] + sq.shape[-1:], sq.dtype)
+    for j in range(sq.shape[-2]):
+        kappa = jnp.exp(-0.5 * sq[..., j, :] + (kappa - 1.0) * inv_rho)
+    return jnp.exp(params.log_amplitude) * kappa
+
+
+def ard_slot_rows(
+    params: ARDParams,
+    basis: Float[Array, "... tau d m"],
+    x: Float[Array, "tau d"],
+) -> Float[Array, "... m"]:
+    """``ard(params, basis[..., j], x)`` for every slot ``j`` of a slot-last basis
+    ``(..., tau, d, m)`` (see :func:`recursive_ard_slot_rows`)."""
+    diff = (basis - x[..., None]) * jnp.exp(-params.log_lengthscale)[..., None]
+    sq = jnp.sum(diff * diff, axis=(-3, -2))
+    return jnp.exp(params.log_amplitude) * jnp.exp(-0.5 * sq)
+
+
 def amplitude(params: RecursiveARDParams | ARDParams) -> Float[Array, ""]:
     """``k(s, s) = sigma_f^2`` for both kernels (they are stationary with unit correlation)."""
     return jnp.exp(params.log_amplitude)

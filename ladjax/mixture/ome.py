@@ -140,6 +140,12 @@ class MixtureState(NamedTuple):
         usage: ``(K,)`` int32, samples routed to each expert (the seed included).
         bv_sum: ``(K,)`` ``S_k = sum_ij kappa(b_i, b_j)`` over each expert's active BVs with
             the unit-variance kernel (dimensionless; 0 on inactive experts).
+        route_basis: ``(K, tau, d, M)`` every expert's BV windows with the slot axis last
+            (``M = capacity + 1``): derived data, a copy of the experts' ``basis`` that
+            :func:`update` keeps in step. Routing reduces each kernel row over the ``d``
+            features; with the slots minor that reduction vectorises (about 3x faster on a
+            CPU at the paper's sizes). After editing ``experts`` by hand, call
+            ``OnlineMixture.sync_routing``.
         w_gen: ``()`` traced expert-creation threshold in ``(0, 1]``.
         n_seen: ``()`` int32, samples offered to the mixture.
     """
@@ -148,6 +154,7 @@ class MixtureState(NamedTuple):
     active: Bool[Array, " K"]
     usage: Int[Array, " K"]
     bv_sum: Float[Array, " K"]
+    route_basis: Float[Array, "K tau d M"]
     w_gen: Float[Array, ""]
     n_seen: Int[Array, ""]
 
@@ -232,6 +239,15 @@ def _put(tree, k, sub, do):
     return jax.tree_util.tree_map(lambda a, b: a.at[k].set(jnp.where(do, b, a[k])), tree, sub)
 
 
+def _slot_last(basis: Float[Array, "... M tau d"]) -> Float[Array, "... tau d M"]:
+    return jnp.moveaxis(basis, -3, -1)
+
+
+def sync_routing(expert: _Expert, state: MixtureState) -> MixtureState:
+    """``state`` with ``route_basis`` re-derived from the experts' bases (after a hand edit)."""
+    return state._replace(route_basis=_slot_last(expert.gp(state.experts).basis))
+
+
 def init(
     config: MixtureConfig, expert: _Expert, params, w_gen: float | Array = 0.4
 ) -> MixtureState:
@@ -258,6 +274,7 @@ def init(
         active=jnp.zeros((k,), bool),
         usage=jnp.zeros((k,), jnp.int32),
         bv_sum=jnp.zeros((k,), dtype),
+        route_basis=_slot_last(expert.gp(experts).basis),
         w_gen=jnp.asarray(w_gen, dtype),
         n_seen=jnp.zeros((), jnp.int32),
     )
@@ -265,13 +282,13 @@ def init(
 
 def _kernel_rows(expert: _Expert, state: MixtureState, x) -> Float[Array, "K M"]:
     """``kappa_k(b_j, x)`` for every expert ``k`` and slot ``j`` (0 on inactive slots)."""
-    cfg = expert.config
+    rows_fn = expert.config.slot_rows_fn
     gp = expert.gp(state.experts)
 
     def one(kp, basis, act):
-        return jnp.where(act, _unit_kernel(cfg, kp, basis, x[None]), 0.0)
+        return jnp.where(act, rows_fn(kp, basis, x) / amplitude(kp), 0.0)
 
-    return jax.vmap(one)(gp.params.kernel, gp.basis, gp.active)
+    return jax.vmap(one)(gp.params.kernel, state.route_basis, gp.active)
 
 
 def _distances(expert: _Expert, state: MixtureState, k_x) -> Float[Array, " K"]:
@@ -376,11 +393,13 @@ def update(
     # expert is then ordered before the write, so no copy of the mixture is needed.)
     commit = commit & jnp.isfinite(s)
     experts = _put(state.experts, k, new, commit)
+    route_basis = _put(state.route_basis, k, _slot_last(expert.gp(new).basis), commit)
     new_state = MixtureState(
         experts=experts,
         active=state.active.at[k].set(state.active[k] | (commit & spawn)),
         usage=state.usage.at[k].add(commit.astype(jnp.int32)),
         bv_sum=state.bv_sum.at[k].set(jnp.where(commit, s, state.bv_sum[k])),
+        route_basis=route_basis,
         w_gen=state.w_gen,
         n_seen=state.n_seen + (1 if learn is None else learn.astype(jnp.int32)),
     )
@@ -430,6 +449,8 @@ class OnlineMixture(NamedTuple):
       ``update`` through ``rows=``
     - ``params(**values)``: the expert's validated hyper-parameters.
     - ``bv_sums(state) -> (K,)``: every ``S_k`` recomputed from scratch (for checks).
+    - ``sync_routing(state)``: the state with its routing copy of the bases re-derived
+      (needed only after editing ``state.experts`` by hand).
     """
 
     config: MixtureConfig
@@ -441,6 +462,7 @@ class OnlineMixture(NamedTuple):
     kernel_rows: Callable
     params: Callable
     bv_sums: Callable
+    sync_routing: Callable
 
 
 def _bv_sums(expert: _Expert, state: MixtureState) -> Float[Array, " K"]:
@@ -477,4 +499,5 @@ def mixture(learner, k_max: int = 50, *, combine: Combine = "wta") -> OnlineMixt
         kernel_rows=functools.partial(kernel_rows, config, expert),
         params=learner.params,
         bv_sums=functools.partial(_bv_sums, expert),
+        sync_routing=functools.partial(sync_routing, expert),
     )

@@ -1,7 +1,9 @@
 """Save and load a LAD model (its static config and its state) as a versioned ``.npz`` file.
 
 The file holds a JSON header (format name, version, the :class:`LADConfig`, the dtype, the
-ladjax version) and every state leaf as an array named by its pytree path. Loading rebuilds
+ladjax version) and every state leaf as an array named by its pytree path, except the mixtures'
+``route_basis`` (a slot-last copy of the experts' bases that loading re-derives, so a file
+cannot carry one out of step with its experts). Loading rebuilds
 the state's structure from the config and checks every leaf's name, shape and dtype, so a
 file from a different config, a truncated file or a foreign file fails with a clear error
 instead of producing a model that silently predicts something else. Writing goes through a
@@ -19,6 +21,7 @@ import numpy as np
 from ladjax import __version__
 from ladjax.data.npzfile import read_npz, write_npz
 from ladjax.policy.config import ExpertDefaults, LADConfig
+from ladjax.policy.experts import mixtures
 from ladjax.policy.model import LADState, init
 from ladjax.sogp.sngd import SNGD
 
@@ -41,9 +44,20 @@ def config_from_dict(d: dict) -> LADConfig:
     return LADConfig(**d)
 
 
+def _derived(path) -> bool:
+    return any(getattr(key, "name", None) == "route_basis" for key in path)
+
+
 def _leaves(state: LADState) -> dict[str, np.ndarray]:
     flat, _ = jax.tree_util.tree_flatten_with_path(state)
-    return {jax.tree_util.keystr(path): np.asarray(leaf) for path, leaf in flat}
+    return {
+        jax.tree_util.keystr(path): np.asarray(leaf) for path, leaf in flat if not _derived(path)
+    }
+
+
+def _sync_routing(config: LADConfig, state: LADState) -> LADState:
+    when, how = mixtures(config)
+    return state._replace(when=when.sync_routing(state.when), how=how.sync_routing(state.how))
 
 
 def save_model(path: str | os.PathLike, config: LADConfig, state: LADState) -> None:
@@ -88,6 +102,9 @@ def load_model(path: str | os.PathLike) -> tuple[LADConfig, LADState]:
     flat, treedef = jax.tree_util.tree_flatten_with_path(template)
     leaves = []
     for key_path, ref in flat:
+        if _derived(key_path):
+            leaves.append(ref)  # re-derived below
+            continue
         name = jax.tree_util.keystr(key_path)
         if name not in data:
             raise ValueError(f"{path}: model file lacks the state leaf {name}")
@@ -98,4 +115,4 @@ def load_model(path: str | os.PathLike) -> tuple[LADConfig, LADState]:
                 f"{tuple(np.shape(ref))} for this config, got {got.dtype}{got.shape}"
             )
         leaves.append(jax.numpy.asarray(got))
-    return config, jax.tree_util.tree_unflatten(treedef, leaves)
+    return config, _sync_routing(config, jax.tree_util.tree_unflatten(treedef, leaves))

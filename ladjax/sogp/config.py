@@ -22,8 +22,10 @@ from ladjax.kernels import (
     RecursiveARDParams,
     ard,
     ard_params,
+    ard_slot_rows,
     recursive_ard,
     recursive_ard_params,
+    recursive_ard_slot_rows,
 )
 
 Likelihood = Literal["gaussian", "probit"]
@@ -31,6 +33,8 @@ KernelName = Literal["recursive_ard", "ard"]
 DeletionScore = Literal["kl", "alpha"]
 
 KERNELS = {"recursive_ard": recursive_ard, "ard": ard}
+# The same kernels over a slot-last basis ``(..., tau, d, m)`` against one window.
+SLOT_ROWS = {"recursive_ard": recursive_ard_slot_rows, "ard": ard_slot_rows}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -89,6 +93,11 @@ class SOGPConfig:
     @property
     def kernel_fn(self):
         return KERNELS[self.kernel]
+
+    @property
+    def slot_rows_fn(self):
+        """The kernel over a slot-last basis ``(..., tau, d, m)`` against one window."""
+        return SLOT_ROWS[self.kernel]
 
 
 class SOGPParams(NamedTuple):
