@@ -4,7 +4,8 @@ Prequential mode (``learn=True``) predicts each step, then learns from its label
 outputs are honest online predictions; test mode (``learn=False``) only predicts. Several
 demonstrations (a leading batch axis on the :class:`~ladjax.data.Demonstration`) are replayed
 one after another into the same model, with the window buffer emptied at the start of each
-(a demonstration is a new drive). Padded steps (``mask == False``) leave the state unchanged.
+(a demonstration is a new drive). Padded steps (``mask == False``) leave the state unchanged
+and output zeros (``valid`` is ``False``).
 """
 
 from __future__ import annotations
@@ -19,10 +20,6 @@ from ladjax.data.demonstration import Demonstration
 from ladjax.data.window import window_init
 from ladjax.policy.config import LADConfig
 from ladjax.policy.model import LADState, PolicyOutput, step
-
-
-def _select(keep, new, old):
-    return jax.tree_util.tree_map(lambda a, b: jnp.where(keep, a, b), new, old)
 
 
 def _as_batch(demo: Demonstration) -> Demonstration:
@@ -43,8 +40,17 @@ def _scan_demos(step_fn, state, demo: Demonstration, learn: bool, tau: int, dim:
 
     def one_step(s, t):
         obs, label, m = t
-        new, out = step_fn(s, obs, label if learn else None)
-        return _select(m, new, s), out
+
+        def run(s):
+            return step_fn(s, obs, label if learn else None)
+
+        def skip(s):
+            out = jax.eval_shape(run, s)[1]
+            return s, jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), out)
+
+        # A real branch on the (unbatched) mask: a select of new and old state would copy
+        # every expert of every configuration on every step.
+        return jax.lax.cond(m, run, skip, s)
 
     def one_demo(s, d):
         s = s._replace(window=window_init(tau, dim, s.window.buffer.dtype))
