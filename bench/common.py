@@ -12,6 +12,34 @@ import time
 from collections.abc import Callable
 from importlib import metadata
 
+# A benchmark measures the checkout it lives in, not whichever ladjax happens to be installed.
+_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if os.path.isdir(os.path.join(_ROOT, "ladjax")) and sys.path[:1] != [_ROOT]:
+    sys.path.insert(0, _ROOT)
+
+
+def _source() -> dict:
+    """Where the measured ladjax comes from: its path and, in a git checkout, the commit."""
+    import ladjax
+
+    info = {"path": os.path.dirname(os.path.abspath(ladjax.__file__))}
+    try:
+        commit = subprocess.run(
+            ["git", "-C", _ROOT, "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10
+        )
+        dirty = subprocess.run(
+            ["git", "-C", _ROOT, "status", "--porcelain", "--untracked-files=no", "ladjax"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
+        if commit.returncode == 0:
+            info["commit"] = commit.stdout.strip()
+            info["dirty"] = bool(dirty.stdout.strip())
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return info
+
 
 def machine_info() -> dict:
     """CPU model, core count, OS, Python and package versions, JAX devices."""
@@ -47,6 +75,7 @@ def machine_info() -> dict:
         "jax_devices": [str(d) for d in jax.devices()],
         "gpu": gpu,
         "versions": versions,
+        "ladjax_source": _source(),
         "x64": bool(jax.config.jax_enable_x64),
     }
 
