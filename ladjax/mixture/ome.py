@@ -12,11 +12,10 @@ the expert's own *unit-variance* kernel ``kappa = k / sigma_f^2``::
 
 ``d_k`` is the squared feature-space distance of ``x`` to the mean of the expert's BVs
 (dimensionless; in ``[0, 2]`` for a non-negative kernel such as ReARD). ``S_k`` is kept in the state
-and updated in ``O(|B_k|)`` per step from the expert's ``UpdateInfo`` (``full``: the sample
-entered the first free slot; ``deleted``: a slot was freed, possibly the one just filled) and
-the expert's own ``K_B``, and re-summed from ``K_B`` (which the rebuild recomputes) after an
-OIESGP rebuild changes the kernel's hyper-parameters. :func:`bv_sum` evaluates the kernel
-afresh, as an independent check.
+and updated in ``O(|B_k|)`` kernel evaluations per step from the expert's ``UpdateInfo``
+(``full``: the sample entered the first free slot; ``deleted``: a slot was freed, possibly the
+one just filled), and recomputed in ``O(|B_k|^2)`` after an OIESGP rebuild (which changes the
+kernel's hyper-parameters), through the same slot-last kernel rows as routing.
 
 **Routing**: if ``exp(-d_k) < w_gen`` for every active expert and fewer than ``K_max`` exist,
 a new expert is spawned and seeded with the sample (its first update, from the initial
@@ -198,28 +197,30 @@ def bv_sum(config: SOGPConfig, gp: SOGPState) -> Float[Array, ""]:
     return jnp.sum(jnp.where(mask, kk, 0.0))
 
 
-def _gram_sum(gp: SOGPState) -> Float[Array, ""]:
-    """``S`` from the GP's own ``K_B`` (exact kernel values on the active block), ``O(M^2)``."""
-    both = gp.active[:, None] & gp.active[None, :]
-    return jnp.sum(jnp.where(both, gp.gram, 0.0)) / amplitude(gp.params.kernel)
+def _slot_bv_sum(config: SOGPConfig, gp: SOGPState) -> Float[Array, ""]:
+    """:func:`bv_sum` through the slot-last kernel rows (the routing layout), which
+    vectorise over the slots: about 2x faster on a CPU at the paper's sizes."""
+    kp = gp.params.kernel
+    basis_t = _slot_last(gp.basis)
+    rows = jax.vmap(lambda b: config.slot_rows_fn(kp, basis_t, b))(gp.basis)
+    mask = gp.active[:, None] & gp.active[None, :]
+    return jnp.sum(jnp.where(mask, rows, 0.0)) / amplitude(kp)
 
 
 def _bv_sum_step(
+    config: SOGPConfig,
     s: Float[Array, ""],
     gp_old: SOGPState,
-    gp_new: SOGPState,
+    x: Float[Array, "tau d"],
     k_x: Float[Array, " M"],
     ginfo: UpdateInfo,
 ) -> Float[Array, ""]:
-    """``S`` after one GP update, in ``O(M)``.
+    """``S`` after one GP update, in ``O(M)`` kernel evaluations.
 
     Args:
         s: ``S`` before the update.
         gp_old: the GP state before the update (its kernel parameters were used).
-        gp_new: the GP state after it: its ``K_B`` rows hold the exact kernel values of
-            every slot of the enlarged set, the freed one included (freeing a slot leaves
-            its row in place). Unless the hyper-parameters changed, which the caller
-            handles by recomputing ``S``.
+        x: the sample window.
         k_x: ``(M,)`` ``kappa(b_j, x)`` over ``gp_old``'s active slots (0 elsewhere).
         ginfo: the update's info: ``full`` put ``x`` into slot ``argmin(gp_old.active)``;
             ``deleted >= 0`` then freed a slot of the enlarged set (maybe the new one).
@@ -227,10 +228,11 @@ def _bv_sum_step(
     full = ginfo.full
     free = jnp.argmin(gp_old.active)
     s = s + jnp.where(full, 2.0 * jnp.sum(k_x) + 1.0, 0.0)
+    basis = gp_old.basis.at[free].set(jnp.where(full, x, gp_old.basis[free]))
     act = gp_old.active.at[free].set(gp_old.active[free] | full)
     d = ginfo.deleted
     i = jnp.maximum(d, 0)
-    row = gp_new.gram[i] / amplitude(gp_old.params.kernel)
+    row = _unit_kernel(config, gp_old.params.kernel, basis, basis[i][None])
     others = act & (jnp.arange(act.shape[0]) != i)
     removed = 2.0 * jnp.sum(jnp.where(others, row, 0.0)) + 1.0
     return s - jnp.where(d >= 0, removed, 0.0)
@@ -383,7 +385,7 @@ def update(
 
         new, einfo = jax.lax.cond(learn, lambda o: expert.update(o, x, y, step), skip, old)
     ginfo = expert.gp_info(einfo)
-    s = _bv_sum_step(state.bv_sum[k], expert.gp(old), expert.gp(new), k_x[k], ginfo)
+    s = _bv_sum_step(cfg, state.bv_sum[k], expert.gp(old), x_safe, k_x[k], ginfo)
     rebuilt = expert.rebuilt(einfo)
     if rebuilt is not None:
         # Branch on the shared schedule where there is one: under ``vmap`` over
@@ -392,7 +394,7 @@ def update(
         due = expert.rebuild_due(step)
         s = jax.lax.cond(
             rebuilt if due is None else due,
-            lambda: jnp.where(rebuilt, _gram_sum(expert.gp(new)), s),
+            lambda: jnp.where(rebuilt, _slot_bv_sum(cfg, expert.gp(new)), s),
             lambda: s,
         )
 
