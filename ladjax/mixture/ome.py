@@ -185,21 +185,17 @@ def _unit_kernel(cfg: SOGPConfig, kparams, a, b):
     return cfg.kernel_fn(kparams, a, b) / amplitude(kparams)
 
 
+def _slot_last(basis: Float[Array, "... M tau d"]) -> Float[Array, "... tau d M"]:
+    return jnp.moveaxis(basis, -3, -1)
+
+
 def bv_sum(config: SOGPConfig, gp: SOGPState) -> Float[Array, ""]:
     """``S = sum_ij kappa(b_i, b_j)`` over the active BVs, recomputed in ``O(M^2)``.
 
     Evaluates the kernel on the stored windows (not ``gp.gram``), so it is an independent
-    check of the incremental bookkeeping.
+    check of the incremental bookkeeping; it goes through the slot-last kernel rows of
+    routing, which vectorise over the slots (about 2x faster on a CPU at the paper's sizes).
     """
-    kp = gp.params.kernel
-    kk = _unit_kernel(config, kp, gp.basis[:, None], gp.basis[None, :])
-    mask = gp.active[:, None] & gp.active[None, :]
-    return jnp.sum(jnp.where(mask, kk, 0.0))
-
-
-def _slot_bv_sum(config: SOGPConfig, gp: SOGPState) -> Float[Array, ""]:
-    """:func:`bv_sum` through the slot-last kernel rows (the routing layout), which
-    vectorise over the slots: about 2x faster on a CPU at the paper's sizes."""
     kp = gp.params.kernel
     basis_t = _slot_last(gp.basis)
     rows = jax.vmap(lambda b: config.slot_rows_fn(kp, basis_t, b))(gp.basis)
@@ -247,10 +243,6 @@ def _take(tree, k):
 
 def _put(tree, k, sub, do):
     return jax.tree_util.tree_map(lambda a, b: a.at[k].set(jnp.where(do, b, a[k])), tree, sub)
-
-
-def _slot_last(basis: Float[Array, "... M tau d"]) -> Float[Array, "... tau d M"]:
-    return jnp.moveaxis(basis, -3, -1)
 
 
 def sync_routing(expert: _Expert, state: MixtureState) -> MixtureState:
@@ -394,7 +386,7 @@ def update(
         due = expert.rebuild_due(step)
         s = jax.lax.cond(
             rebuilt if due is None else due,
-            lambda: jnp.where(rebuilt, _slot_bv_sum(cfg, expert.gp(new)), s),
+            lambda: jnp.where(rebuilt, bv_sum(cfg, expert.gp(new)), s),
             lambda: s,
         )
 
