@@ -14,6 +14,10 @@ Every configuration replays ``--demos`` training demonstrations of ``--steps`` s
 capacity 50, float32) with ``--k-max`` experts. Throughput is configuration-steps/s, the
 median of ``--repeats`` timed calls after a compile call.
 
+``--no-route-copy`` runs the sweep with ``LADConfig(route_copy=False)``: routing then reads the
+experts' own bases instead of their slot-last copy (the layout question of
+``bench/bench_routing.py``); run it beside the default on the same machine to compare.
+
 To try it on one machine without GPUs, force host devices (the figures then only show that
 the code runs; the forced devices share the same cores)::
 
@@ -76,12 +80,17 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--k-max", type=int, default=10)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument(
+        "--no-route-copy",
+        action="store_true",
+        help="route from the experts' own bases (LADConfig(route_copy=False)), not the copy",
+    )
     ap.add_argument("--out", default="bench/results/sweep_scaling.json")
     args = ap.parse_args()
 
     all_dev = jax.devices()
     counts = args.devices or [n for n in (1, 2, 4, 8, 16) if n <= len(all_dev)]
-    cfg = policy.LADConfig(k_max=args.k_max)
+    cfg = policy.LADConfig(k_max=args.k_max, route_copy=not args.no_route_copy)
     train, test = _demos(args.demos, args.steps)
     weak, strong = [], []
     for n in counts:

@@ -267,6 +267,48 @@ def test_routing_copy_follows_classifier_rebuilds_skips_and_hand_edits(rng):
     assert_routing_in_step(ome, ome.sync_routing(edited))
 
 
+def test_routing_without_the_copy_equals_routing_with_it(rng):
+    # The copy is a speed choice (CPU: slot-last rows; GPU: the experts' own bases), so both
+    # must route, learn and predict alike, through rebuilds, skipped samples and learn=False.
+    learner = sogp.oiesgp_classifier(capacity=5, tau=2, dim=2)
+    params = learner.params(lengthscale=1.0, amplitude=1.0, noise=0.1)
+    xs = rng.normal(size=(160, 2, 2)) * 2.0
+    xs[::17] = np.nan
+    ys = np.where(xs[:, -1, 0] > 0, 1.0, -1.0)
+    learn = jnp.asarray(np.arange(160) % 5 != 0)
+    runs = []
+    for keep in (True, False):
+        ome = mixture.mixture(learner, k_max=3, route_copy=keep)
+
+        def body(s, txyl, ome=ome):
+            t, x, y, lr = txyl
+            s, info = ome.update(s, x, y, step=t, learn=lr)
+            return s, (info.expert, info.distances, ome.predict(s, x).mean)
+
+        state = ome.init(params, w_gen=0.3)
+        assert state.route_basis.shape[-1] == (6 if keep else 0)
+        runs.append(
+            jax.jit(lambda s, b=body: jax.lax.scan(b, s, (jnp.arange(160), xs, ys, learn)))(state)
+        )
+    (s_copy, (k_copy, d_copy, m_copy)), (s_none, (k_none, d_none, m_none)) = runs
+    assert int(s_copy.active.sum()) >= 2
+    np.testing.assert_array_equal(k_copy, k_none)
+    np.testing.assert_allclose(d_copy, d_none, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(m_copy, m_none, rtol=1e-10, atol=1e-12)
+    for a, b in zip(
+        jax.tree_util.tree_leaves(s_copy.experts),
+        jax.tree_util.tree_leaves(s_none.experts),
+        strict=True,
+    ):
+        np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12)
+    np.testing.assert_array_equal(s_copy.usage, s_none.usage)
+    synced = mixture.mixture(learner, k_max=3, route_copy=False).sync_routing(s_none)
+    assert synced.route_basis.shape == s_none.route_basis.shape
+    assert mixture.mixture(learner, k_max=3).config.route_copy is True
+    with pytest.raises(ValueError, match="route_copy"):
+        mixture.mixture(learner, k_max=3, route_copy="yes")
+
+
 def test_vmapped_bv_sum_recompute_follows_the_shared_schedule(rng):
     # Under vmap with a shared step counter the O(capacity^2) recompute of S after a rebuild
     # must stay a real branch (a select would run it on every step of every configuration),

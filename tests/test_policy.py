@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import subprocess
 import sys
@@ -377,6 +378,24 @@ def test_save_load_round_trip_in_a_fresh_process(tmp_path):
         assert not [k for k in z.files if "route_basis" in k]
     for a, b in zip(jax.tree.leaves(state), jax.tree.leaves(state2), strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_model_without_routing_copy_replays_alike_and_round_trips(tmp_path):
+    cfg, state = _trained()
+    cfg_n = dataclasses.replace(cfg, route_copy=False)
+    demo, _ = data.assistance_task(120, seed=2)
+    state_n, out_n = policy.replay(cfg_n, policy.init(cfg_n, cfg_n.params(jnp.float32)), demo)
+    _, out = policy.replay(cfg, policy.init(cfg, cfg.params(jnp.float32)), demo)
+    assert state_n.when.route_basis.shape[-1] == 0 and state.when.route_basis.shape[-1] > 0
+    np.testing.assert_array_equal(out_n.assist, out.assist)
+    np.testing.assert_allclose(out_n.p_help, out.p_help, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(out_n.action, out.action, rtol=1e-5, atol=1e-6)
+    path = tmp_path / "model.npz"
+    policy.save_model(path, cfg_n, state_n)
+    cfg2, state2 = policy.load_model(path)
+    assert cfg2 == cfg_n and state2.how.route_basis.shape == state_n.how.route_basis.shape
+    with pytest.raises(ValueError, match="route_copy"):
+        policy.LADConfig(route_copy=1)
 
 
 def test_truncated_foreign_and_mismatched_model_files_give_clear_errors(tmp_path):

@@ -118,10 +118,18 @@ class MixtureConfig:
         k_max: maximum number of experts ``K_max`` (the leading axis of the stacked experts).
         combine: ``"wta"`` winner-takes-all prediction (paper eq. 8) or ``"precision"``
             (precision-weighted combination of the active experts' latent posteriors).
+        route_copy: keep a slot-last copy of the experts' bases for routing
+            (``MixtureState.route_basis``; default on). On a CPU the copy makes routing
+            about 3x faster. On a GPU, routing from the experts' own feature-minor bases
+            measured about 2x faster than from the copy (H100, ``bench/bench_routing.py``),
+            and the copy's upkeep costs a transpose and a scatter per update; whether
+            ``False`` speeds up a whole GPU sweep is not yet measured. Only speed depends on
+            it: results agree up to the order of a sum.
     """
 
     k_max: int
     combine: Combine = "wta"
+    route_copy: bool = True
 
     def __post_init__(self):
         k = self.k_max
@@ -129,6 +137,8 @@ class MixtureConfig:
             raise ValueError(f"k_max: expected a positive int (number of experts), got {k!r}")
         if self.combine not in ("wta", "precision"):
             raise ValueError(f"combine: expected 'wta' or 'precision', got {self.combine!r}")
+        if not isinstance(self.route_copy, bool | np.bool_):
+            raise ValueError(f"route_copy: expected a bool, got {self.route_copy!r}")
 
 
 class MixtureState(NamedTuple):
@@ -145,8 +155,9 @@ class MixtureState(NamedTuple):
             (``M = capacity + 1``): derived data, a copy of the experts' ``basis`` that
             :func:`update` keeps in step. Routing reduces each kernel row over the ``d``
             features; with the slots minor that reduction vectorises (about 3x faster on a
-            CPU at the paper's sizes). After editing ``experts`` by hand, call
-            ``OnlineMixture.sync_routing``.
+            CPU at the paper's sizes). Empty, ``(K, tau, d, 0)``, without a copy
+            (``MixtureConfig.route_copy``): routing then reads the experts' bases. After
+            editing ``experts`` by hand, call ``OnlineMixture.sync_routing``.
         w_gen: ``()`` traced expert-creation threshold in ``(0, 1]``.
         n_seen: ``()`` int32, samples offered to the mixture.
     """
@@ -246,9 +257,19 @@ def _put(tree, k, sub, do):
     return jax.tree_util.tree_map(lambda a, b: a.at[k].set(jnp.where(do, b, a[k])), tree, sub)
 
 
+def _has_copy(state: MixtureState) -> bool:
+    return state.route_basis.shape[-1] > 0  # static: the state's shape records the choice
+
+
+def _route_copy(expert: _Expert, experts, keep: bool):
+    basis = _slot_last(expert.gp(experts).basis)
+    return basis if keep else basis[..., :0]
+
+
 def sync_routing(expert: _Expert, state: MixtureState) -> MixtureState:
-    """``state`` with ``route_basis`` re-derived from the experts' bases (after a hand edit)."""
-    return state._replace(route_basis=_slot_last(expert.gp(state.experts).basis))
+    """``state`` with ``route_basis`` re-derived from the experts' bases (after a hand edit);
+    a state without a routing copy is returned as it is."""
+    return state._replace(route_basis=_route_copy(expert, state.experts, _has_copy(state)))
 
 
 def init(
@@ -277,7 +298,7 @@ def init(
         active=jnp.zeros((k,), bool),
         usage=jnp.zeros((k,), jnp.int32),
         bv_sum=jnp.zeros((k,), dtype),
-        route_basis=_slot_last(expert.gp(experts).basis),
+        route_basis=_route_copy(expert, experts, bool(config.route_copy)),
         w_gen=jnp.asarray(w_gen, dtype),
         n_seen=jnp.zeros((), jnp.int32),
     )
@@ -285,13 +306,17 @@ def init(
 
 def _kernel_rows(expert: _Expert, state: MixtureState, x) -> Float[Array, "K M"]:
     """``kappa_k(b_j, x)`` for every expert ``k`` and slot ``j`` (0 on inactive slots)."""
-    rows_fn = expert.config.slot_rows_fn
+    cfg = expert.config
     gp = expert.gp(state.experts)
+    if _has_copy(state):
+        rows_fn, bases = cfg.slot_rows_fn, state.route_basis
+    else:
+        rows_fn, bases = (lambda kp, basis, x: cfg.kernel_fn(kp, basis, x[None])), gp.basis
 
     def one(kp, basis, act):
         return jnp.where(act, rows_fn(kp, basis, x) / amplitude(kp), 0.0)
 
-    return jax.vmap(one)(gp.params.kernel, state.route_basis, gp.active)
+    return jax.vmap(one)(gp.params.kernel, bases, gp.active)
 
 
 def _distances(expert: _Expert, state: MixtureState, k_x) -> Float[Array, " K"]:
@@ -391,7 +416,9 @@ def update(
     # expert is then ordered before the write, so no copy of the mixture is needed.)
     commit = commit & jnp.isfinite(s)
     experts = _put(state.experts, k, new, commit)
-    route_basis = _put(state.route_basis, k, _slot_last(expert.gp(new).basis), commit)
+    route_basis = state.route_basis
+    if _has_copy(state):
+        route_basis = _put(route_basis, k, _slot_last(expert.gp(new).basis), commit)
     new_state = MixtureState(
         experts=experts,
         active=state.active.at[k].set(state.active[k] | (commit & spawn)),
@@ -468,7 +495,9 @@ def _bv_sums(expert: _Expert, state: MixtureState) -> Float[Array, " K"]:
     return jnp.where(state.active, s, 0.0)
 
 
-def mixture(learner, k_max: int = 50, *, combine: Combine = "wta") -> OnlineMixture:
+def mixture(
+    learner, k_max: int = 50, *, combine: Combine = "wta", route_copy: bool = True
+) -> OnlineMixture:
     """An online mixture of ``k_max`` experts of type ``learner``.
 
     Args:
@@ -476,6 +505,7 @@ def mixture(learner, k_max: int = 50, *, combine: Combine = "wta") -> OnlineMixt
             :class:`ladjax.sogp.OIESGP` (``oiesgp_regressor``/``oiesgp_classifier``).
         k_max: maximum number of experts (Table 1: 50).
         combine: prediction rule, ``"wta"`` (eq. 8) or ``"precision"``.
+        route_copy: keep a slot-last routing copy of the bases (see :class:`MixtureConfig`).
 
     Example::
 
@@ -485,7 +515,7 @@ def mixture(learner, k_max: int = 50, *, combine: Combine = "wta") -> OnlineMixt
         state, info = jax.jit(ome.update)(state, window, y)
         pred = jax.jit(ome.predict)(state, window)
     """
-    config = MixtureConfig(k_max, combine)
+    config = MixtureConfig(k_max, combine, route_copy)
     expert = _adapt(learner)
     return OnlineMixture(
         config=config,

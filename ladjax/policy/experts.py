@@ -27,6 +27,10 @@ def _learner(cfg, likelihood: str):
 @functools.lru_cache(maxsize=64)
 def mixtures(cfg) -> tuple[OnlineMixture, OnlineMixture]:
     """``(when, how)``: the When-to-Help classifier and How-to-Help regressor mixtures."""
-    when = mixture(_learner(cfg, "probit"), cfg.k_max, combine=cfg.combine)
-    how = mixture(_learner(cfg, "gaussian"), cfg.k_max, combine=cfg.combine)
+    when = mixture(
+        _learner(cfg, "probit"), cfg.k_max, combine=cfg.combine, route_copy=cfg.route_copy
+    )
+    how = mixture(
+        _learner(cfg, "gaussian"), cfg.k_max, combine=cfg.combine, route_copy=cfg.route_copy
+    )
     return when, how
