@@ -10,9 +10,11 @@ configurations as in a sweep) for several slot counts, plus the feature-minor la
 ``(C, K, M, tau, d)`` of the experts' own bases and a plain copy for the memory-bandwidth
 scale.
 
-On an H100 (4,096 configurations, K = 10) this script's prototype measured 2.3 ms with 51
-slots and 0.8 to 0.9 ms with 52, 56 or 64; the likely reason is that an odd slot count keeps
-XLA from vectorising the loads.
+On an H100 (4,096 configurations, K = 10; ``bench/results/routing_rows_gpu_H100.json``) it
+measured 2.71 ms with 51 slots, 1.03 to 1.11 ms with 52, 56 or 64, 1.46 ms for the
+feature-minor layout and 1.47 ms for the copy. An odd slot count likely keeps XLA from
+vectorising the loads. These are the rows alone: padded to 56 inside the whole sweep they
+did not make the sweep faster (README, GPU section).
 
     XLA_FLAGS=--xla_gpu_autotune_level=0 python bench/bench_routing.py --configs 4096
     python bench/bench_routing.py --configs 32          # CPU-sized
