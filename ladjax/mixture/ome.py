@@ -137,7 +137,7 @@ class MixtureConfig:
             raise ValueError(f"k_max: expected a positive int (number of experts), got {k!r}")
         if self.combine not in ("wta", "precision"):
             raise ValueError(f"combine: expected 'wta' or 'precision', got {self.combine!r}")
-        if not isinstance(self.route_copy, bool | np.bool_):
+        if not isinstance(self.route_copy, bool):
             raise ValueError(f"route_copy: expected a bool, got {self.route_copy!r}")
 
 

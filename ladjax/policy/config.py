@@ -143,7 +143,7 @@ class LADConfig:
             raise ValueError(f"rebuild: expected 'bvs' or 'sites', got {self.rebuild!r}")
         if self.combine not in ("wta", "precision"):
             raise ValueError(f"combine: expected 'wta' or 'precision', got {self.combine!r}")
-        if not isinstance(self.route_copy, bool | np.bool_):
+        if not isinstance(self.route_copy, bool):
             raise ValueError(f"route_copy: expected a bool, got {self.route_copy!r}")
         if not np.isfinite(self.rate_hz) or self.rate_hz <= 0:
             raise ValueError(f"rate_hz: must be finite and > 0 [Hz], got {self.rate_hz!r}")
