@@ -298,7 +298,7 @@ def init(
         active=jnp.zeros((k,), bool),
         usage=jnp.zeros((k,), jnp.int32),
         bv_sum=jnp.zeros((k,), dtype),
-        route_basis=_route_copy(expert, experts, bool(config.route_copy)),
+        route_basis=_route_copy(expert, experts, config.route_copy),
         w_gen=jnp.asarray(w_gen, dtype),
         n_seen=jnp.zeros((), jnp.int32),
     )
@@ -308,10 +308,14 @@ def _kernel_rows(expert: _Expert, state: MixtureState, x) -> Float[Array, "K M"]
     """``kappa_k(b_j, x)`` for every expert ``k`` and slot ``j`` (0 on inactive slots)."""
     cfg = expert.config
     gp = expert.gp(state.experts)
+
+    def feature_minor_rows(kp, basis, x):  # basis (M, tau, d), the experts' own layout
+        return cfg.kernel_fn(kp, basis, x[None])
+
     if _has_copy(state):
         rows_fn, bases = cfg.slot_rows_fn, state.route_basis
     else:
-        rows_fn, bases = (lambda kp, basis, x: cfg.kernel_fn(kp, basis, x[None])), gp.basis
+        rows_fn, bases = feature_minor_rows, gp.basis
 
     def one(kp, basis, act):
         return jnp.where(act, rows_fn(kp, basis, x) / amplitude(kp), 0.0)
