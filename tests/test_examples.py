@@ -1,0 +1,50 @@
+"""Every script under ``examples/`` runs to completion (with small settings where it has them).
+
+The examples are what users copy, so they must not rot. These runs take about four minutes
+on a 2-core CPU, so they are marked ``slow``: ``python3 -m pytest -m slow``.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+
+# script -> extra arguments that keep the run short (the script's own defaults otherwise)
+SMALL = {
+    "io_faults.py": [],
+    "io_sim_session.py": ["--demonstrate", "12", "--assist", "6"],
+    "lad_assistance_2d.py": [],
+    "mixture_fig2.py": [],
+    "oiesgp_feature_relevance.py": ["--steps", "300"],
+    "reproduce_quick.py": ["--out", "{tmp}/reproduce"],
+    "simulate_fig3a.py": ["--episodes", "2", "--seconds", "10", "--out", "{tmp}/sim"],
+    "sogp_classifier.py": [],
+    "sogp_mackey_glass.py": [],
+}
+
+
+def test_every_example_has_a_smoke_run():
+    scripts = sorted(p.name for p in EXAMPLES.glob("*.py"))
+    assert scripts == sorted(SMALL), "add new examples to SMALL in tests/test_examples.py"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("script", sorted(SMALL))
+def test_example_runs(script, tmp_path):
+    args = [a.format(tmp=tmp_path) for a in SMALL[script]]
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    r = subprocess.run(
+        [sys.executable, str(EXAMPLES / script), *args],
+        capture_output=True,
+        text=True,
+        timeout=900,
+        env=env,
+        cwd=tmp_path,
+    )
+    assert r.returncode == 0, f"{script} failed:\n{r.stdout[-2000:]}\n{r.stderr[-4000:]}"
