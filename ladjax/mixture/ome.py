@@ -262,8 +262,10 @@ def _has_copy(state: MixtureState) -> bool:
 
 
 def _route_copy(expert: _Expert, experts, keep: bool):
-    basis = _slot_last(expert.gp(experts).basis)
-    return basis if keep else basis[..., :0]
+    basis = expert.gp(experts).basis  # (..., M, tau, d)
+    if keep:
+        return _slot_last(basis)
+    return jnp.zeros((*basis.shape[:-3], *basis.shape[-2:], 0), basis.dtype)
 
 
 def sync_routing(expert: _Expert, state: MixtureState) -> MixtureState:
