@@ -14,9 +14,10 @@ Every configuration replays ``--demos`` training demonstrations of ``--steps`` s
 capacity 50, float32) with ``--k-max`` experts. Throughput is configuration-steps/s, the
 median of ``--repeats`` timed calls after a compile call.
 
-``--no-route-copy`` runs the sweep with ``LADConfig(route_copy=False)``: routing then reads the
-experts' own bases instead of their slot-last copy (the layout question of
-``bench/bench_routing.py``); run it beside the default on the same machine to compare.
+``--route-copy on|off`` forces ``LADConfig.route_copy`` (default ``auto``: the slot-last routing
+copy of the bases on a CPU only; off routes from the experts' own bases, the layout question of
+``bench/bench_routing.py``); run both on the same machine to compare. The JSON records the
+choice that was made (``route_copy``).
 
 To try it on one machine without GPUs, force host devices (the figures then only show that
 the code runs; the forced devices share the same cores)::
@@ -36,6 +37,7 @@ import numpy as np
 from common import machine_info, summarize, write_json
 
 from ladjax import data, policy
+from ladjax.policy.experts import mixtures
 
 
 def _demos(n_demos: int, steps: int):
@@ -81,16 +83,18 @@ def main() -> None:
     ap.add_argument("--k-max", type=int, default=10)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument(
-        "--no-route-copy",
-        action="store_true",
-        help="route from the experts' own bases (LADConfig(route_copy=False)), not the copy",
+        "--route-copy",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="LADConfig.route_copy: auto (None: the copy on a CPU only), on (True), off (False)",
     )
     ap.add_argument("--out", default="bench/results/sweep_scaling.json")
     args = ap.parse_args()
 
     all_dev = jax.devices()
     counts = args.devices or [n for n in (1, 2, 4, 8, 16) if n <= len(all_dev)]
-    cfg = policy.LADConfig(k_max=args.k_max, route_copy=not args.no_route_copy)
+    route_copy = {"auto": None, "on": True, "off": False}[args.route_copy]
+    cfg = policy.LADConfig(k_max=args.k_max, route_copy=route_copy)
     train, test = _demos(args.demos, args.steps)
     weak, strong = [], []
     for n in counts:
@@ -114,6 +118,7 @@ def main() -> None:
         {
             "machine": machine_info(),
             "settings": vars(args),
+            "route_copy": mixtures(cfg)[0].config.route_copy,
             "weak": weak,
             "strong": strong,
             "target_weak_efficiency": 0.85,

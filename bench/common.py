@@ -42,7 +42,7 @@ def _source() -> dict:
 
 
 def machine_info() -> dict:
-    """CPU model, core count, OS, Python and package versions, JAX devices."""
+    """CPU model, core count, OS, Python and package versions, JAX devices, ``XLA_FLAGS``."""
     import jax
 
     from ladjax._platform import cpu_model
@@ -77,6 +77,7 @@ def machine_info() -> dict:
         "versions": versions,
         "ladjax_source": _source(),
         "x64": bool(jax.config.jax_enable_x64),
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
     }
 
 

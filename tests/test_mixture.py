@@ -304,9 +304,19 @@ def test_routing_without_the_copy_equals_routing_with_it(rng):
     np.testing.assert_array_equal(s_copy.usage, s_none.usage)
     synced = mixture.mixture(learner, k_max=3, route_copy=False).sync_routing(s_none)
     assert synced.route_basis.shape == s_none.route_basis.shape
-    assert mixture.mixture(learner, k_max=3).config.route_copy is True
     with pytest.raises(ValueError, match="route_copy"):
         mixture.mixture(learner, k_max=3, route_copy="yes")
+
+
+@pytest.mark.parametrize(("backend", "keep"), [("cpu", True), ("gpu", False), ("tpu", False)])
+def test_routing_copy_by_default_only_where_the_backend_is_a_cpu(monkeypatch, backend, keep):
+    monkeypatch.setattr(jax, "default_backend", lambda: backend)
+    learner = sogp.classifier(capacity=4, tau=2, dim=2)
+    ome = mixture.mixture(learner, k_max=2)
+    assert ome.config.route_copy is keep and mixture.MixtureConfig(2).route_copy is keep
+    state = ome.init(learner.params(lengthscale=1.0))
+    assert state.route_basis.shape == ((2, 2, 2, 5) if keep else (2, 2, 2, 0))
+    assert mixture.mixture(learner, k_max=2, route_copy=not keep).config.route_copy is not keep
 
 
 def test_vmapped_bv_sum_recompute_follows_the_shared_schedule(rng):

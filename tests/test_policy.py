@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from conftest import compile_count
 
-from ladjax import data, policy
+from ladjax import data, mixture, policy
 from ladjax.data import EnvironmentState, Label, Observation, UserState
 from ladjax.policy.replay import _scan_demos
 
@@ -396,6 +396,9 @@ def test_model_without_routing_copy_replays_alike_and_round_trips(tmp_path):
     assert cfg2 == cfg_n and state2.how.route_basis.shape == state_n.how.route_basis.shape
     with pytest.raises(ValueError, match="route_copy"):
         policy.LADConfig(route_copy=1)
+    # the default (None) is decided where the model is built: with the copy on a CPU
+    assert policy.LADConfig().route_copy is None
+    assert (state.when.route_basis.shape[-1] > 0) is mixture.default_route_copy()
 
 
 def test_truncated_foreign_and_mismatched_model_files_give_clear_errors(tmp_path):

@@ -15,6 +15,7 @@ from ladjax.mixture.ome import (
     MixtureState,
     OnlineMixture,
     bv_sum,
+    default_route_copy,
     mixture,
 )
 
@@ -24,5 +25,6 @@ __all__ = [
     "MixtureState",
     "OnlineMixture",
     "bv_sum",
+    "default_route_copy",
     "mixture",
 ]

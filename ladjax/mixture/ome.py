@@ -110,6 +110,12 @@ def _adapt(learner) -> _Expert:
 # ---------------------------------------------------------------------------------------------
 # State, info, config.
 # ---------------------------------------------------------------------------------------------
+def default_route_copy() -> bool:
+    """Whether a mixture keeps its slot-last routing copy when not told: where JAX's default
+    backend is a CPU (the layout that is fastest there; see :class:`MixtureConfig`)."""
+    return jax.default_backend() == "cpu"
+
+
 @dataclasses.dataclass(frozen=True)
 class MixtureConfig:
     """Static configuration of the mixture (hashable).
@@ -119,17 +125,18 @@ class MixtureConfig:
         combine: ``"wta"`` winner-takes-all prediction (paper eq. 8) or ``"precision"``
             (precision-weighted combination of the active experts' latent posteriors).
         route_copy: keep a slot-last copy of the experts' bases for routing
-            (``MixtureState.route_basis``; default on). On a CPU the copy makes routing
-            about 3x faster. On a GPU, routing from the experts' own feature-minor bases
-            measured about 2x faster than from the copy (H100, ``bench/bench_routing.py``),
-            and the copy's upkeep costs a transpose and a scatter per update; whether
-            ``False`` speeds up a whole GPU sweep is not yet measured. Only speed depends on
-            it: results agree up to the order of a sum.
+            (``MixtureState.route_basis``). Default: on where JAX's default backend is a
+            CPU (:func:`default_route_copy`). On a CPU the copy makes routing about 3x
+            faster. On a GPU, routing from the experts' own feature-minor bases measured
+            about 2x faster than from the copy (H100, ``bench/bench_routing.py``), and
+            without the copy's upkeep (a transpose and a scatter per update) a whole LAD
+            sweep ran 18% faster (H200, ``bench/bench_sweep_scaling.py``). Only speed
+            depends on it: results agree up to the order of a sum.
     """
 
     k_max: int
     combine: Combine = "wta"
-    route_copy: bool = True
+    route_copy: bool = dataclasses.field(default_factory=default_route_copy)
 
     def __post_init__(self):
         k = self.k_max
@@ -502,7 +509,11 @@ def _bv_sums(expert: _Expert, state: MixtureState) -> Float[Array, " K"]:
 
 
 def mixture(
-    learner, k_max: int = 50, *, combine: Combine = "wta", route_copy: bool = True
+    learner,
+    k_max: int = 50,
+    *,
+    combine: Combine = "wta",
+    route_copy: bool | None = None,
 ) -> OnlineMixture:
     """An online mixture of ``k_max`` experts of type ``learner``.
 
@@ -511,7 +522,8 @@ def mixture(
             :class:`ladjax.sogp.OIESGP` (``oiesgp_regressor``/``oiesgp_classifier``).
         k_max: maximum number of experts (Table 1: 50).
         combine: prediction rule, ``"wta"`` (eq. 8) or ``"precision"``.
-        route_copy: keep a slot-last routing copy of the bases (see :class:`MixtureConfig`).
+        route_copy: keep a slot-last routing copy of the bases (see :class:`MixtureConfig`);
+            ``None``: :func:`default_route_copy`, on where the default backend is a CPU.
 
     Example::
 
@@ -521,6 +533,8 @@ def mixture(
         state, info = jax.jit(ome.update)(state, window, y)
         pred = jax.jit(ome.predict)(state, window)
     """
+    if route_copy is None:
+        route_copy = default_route_copy()
     config = MixtureConfig(k_max, combine, route_copy)
     expert = _adapt(learner)
     return OnlineMixture(

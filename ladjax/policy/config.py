@@ -97,8 +97,10 @@ class LADConfig:
         combine: mixture prediction rule, ``"wta"`` (paper eq. 8) or ``"precision"``.
         route_copy: the mixtures keep a slot-last copy of their experts' bases for routing
             (:class:`ladjax.mixture.MixtureConfig`): faster on a CPU; ``False`` routes from
-            the bases themselves, the layout that measured faster for routing on a GPU.
-            Speed only: the results agree up to the order of a sum.
+            the bases themselves, faster on a GPU (a LAD sweep 18% faster on an H200).
+            ``None`` (default): decided where the model is built, on where JAX's default
+            backend is a CPU (:func:`ladjax.mixture.default_route_copy`). Speed only: the
+            results agree up to the order of a sum.
         rate_hz: the learner's sample rate [Hz] (10 in the paper; faster loops decimate).
         assist_max_var: optional confidence gate (not in the paper; default off): assist only
             where the How-to-Help latent variance ``V[f(x)]`` is below this fraction of the
@@ -120,7 +122,7 @@ class LADConfig:
     sngd: SNGD = DEFAULT_SNGD
     rebuild: Literal["bvs", "sites"] = "bvs"
     combine: Literal["wta", "precision"] = "wta"
-    route_copy: bool = True
+    route_copy: bool | None = None
     rate_hz: float = 10.0
     assist_max_var: float | None = None
 
@@ -143,8 +145,8 @@ class LADConfig:
             raise ValueError(f"rebuild: expected 'bvs' or 'sites', got {self.rebuild!r}")
         if self.combine not in ("wta", "precision"):
             raise ValueError(f"combine: expected 'wta' or 'precision', got {self.combine!r}")
-        if not isinstance(self.route_copy, bool):
-            raise ValueError(f"route_copy: expected a bool, got {self.route_copy!r}")
+        if self.route_copy is not None and not isinstance(self.route_copy, bool):
+            raise ValueError(f"route_copy: expected None or a bool, got {self.route_copy!r}")
         if not np.isfinite(self.rate_hz) or self.rate_hz <= 0:
             raise ValueError(f"rate_hz: must be finite and > 0 [Hz], got {self.rate_hz!r}")
         g = self.assist_max_var

@@ -23,7 +23,7 @@ from jax.scipy.linalg import cho_solve, solve_triangular
 
 from ladjax.sogp.config import SOGPConfig, SOGPParams
 from ladjax.sogp.state import SOGPState, active_mask, init
-from ladjax.sogp.update import update
+from ladjax.sogp.update import grow
 
 
 def bv_gram(config: SOGPConfig, state: SOGPState, params: SOGPParams | None = None):
@@ -75,27 +75,33 @@ def _rebuild_replay(config: SOGPConfig, state: SOGPState, params: SOGPParams) ->
     a = active_mask(state)
     n = a.shape[0]
     order = jnp.argsort(jnp.where(a, state.stamp, jnp.iinfo(jnp.int32).max))
-    xs = jnp.where(a[order][:, None, None], state.basis[order], jnp.nan)  # inactive: skipped
+    basis = state.basis[order]
+    xs = jnp.where(a[order][:, None, None], basis, jnp.nan)  # inactive: skipped
     ys = state.targets[order]
+    # Every kernel value the replay needs, in one batched evaluation: k(b_i, b_j) in arrival
+    # order. The replay then gathers its kernel vectors instead of evaluating them one BV at
+    # a time (51 sequential kernel rows at the paper's capacity).
+    gram = config.kernel_fn(params.kernel, basis[:, None], basis[None, :])
     fresh = init(config, params._replace(eps=jnp.zeros_like(params.eps)))  # every BV re-enters
 
-    def body(s, xy):
-        return update(config, s, xy[0], xy[1], refactor_now=False)[0], None
+    def body(carry, txy):
+        # ``src[j]``: which replayed BV sits in slot ``j`` (a BV that is no longer novel
+        # under the new hyper-parameters is projected and takes no slot).
+        s, src = carry
+        t, x, y = txy
+        free = jnp.argmin(s.active)
+        # The model holds at most ``capacity`` BVs, so the replay never needs a deletion.
+        s, info = grow(config, s, x, y, k=jnp.where(s.active, gram[src, t], 0.0))
+        return (s, src.at[free].set(jnp.where(info.full, t, src[free]))), None
 
-    replayed, _ = jax.lax.scan(body, fresh, (xs, ys), length=n)
+    start = (fresh, jnp.zeros((n,), jnp.int32))
+    (replayed, src), _ = jax.lax.scan(body, start, (jnp.arange(n, dtype=jnp.int32), xs, ys))
     return replayed._replace(
         params=params,
-        stamp=jnp.where(replayed.active, _restamp(state, replayed), 0),
+        stamp=jnp.where(replayed.active, state.stamp[order][src], 0),
         n_seen=state.n_seen,
         n_skipped=state.n_skipped,
     )
-
-
-def _restamp(old: SOGPState, new: SOGPState):
-    """Carry the original arrival stamps over to the replayed slots (matched by window)."""
-    same = jnp.all(new.basis[:, None] == old.basis[None, :], axis=(-2, -1)) & old.active[None, :]
-    idx = jnp.argmax(same, axis=1)
-    return old.stamp[idx]
 
 
 def reprior(config: SOGPConfig, state: SOGPState, params: SOGPParams) -> SOGPState:

@@ -198,24 +198,14 @@ def refactor(state: SOGPState) -> SOGPState:
     return state._replace(**post._asdict())
 
 
-def update(
-    config: SOGPConfig, state: SOGPState, x, y, *, refactor_now=None, k=None
-) -> tuple[SOGPState, UpdateInfo]:
-    """Assimilate one sample ``(x, y)``; returns ``(new_state, info)``.
+def grow(config: SOGPConfig, state: SOGPState, x, y, k=None) -> tuple[SOGPState, UpdateInfo]:
+    """:func:`update` up to, not including, the deletion that restores ``capacity``.
 
-    Args:
-        config: static configuration.
-        state: current state.
-        x: ``(tau, dim)`` input window.
-        y: regression: ``(p,)`` (or ``()`` when ``p == 1``) target; classification: a label,
-            ``y > 0`` the positive class (``+1``/``True``), else negative (``-1``/``0``).
-        refactor_now: optional bool scalar overriding the re-factorisation schedule
-            (default: on every ``config.refactor_every``-th deletion, inside the deletion
-            branch). Under ``vmap`` pass a flag computed from an *unbatched* step counter,
-            so that the re-factorisation stays a branch instead of becoming a select that
-            runs on every step.
-        k: optional ``kernel_vector(config, state, x)`` computed beforehand (same state and
-            window), e.g. by the OIESGP objective's forward pass.
+    A full update puts ``x`` into the first free slot, so the result may hold
+    ``capacity + 1`` BVs; the counters ``n_seen``, ``n_skipped`` and ``n_deleted`` are left
+    as they are and ``info.deleted`` is -1. For replays that cannot overflow (a rebuild
+    re-runs at most ``capacity`` BVs into an empty model), which then carry no deletion
+    branch. ``k``: optional ``kernel_vector(config, state, x)`` computed beforehand.
     """
     dtype = state.mean.dtype
     x = check_window(config, x, dtype)
@@ -277,6 +267,40 @@ def update(
         size=m + full.astype(jnp.int32),
     )
 
+    info = UpdateInfo(
+        mean=mu,
+        var=s2,
+        gamma=gamma,
+        novelty=gamma / kss,
+        full=full,
+        deleted=jnp.asarray(-1, jnp.int32),
+        skipped=~ok,
+    )
+    return grown, info
+
+
+def update(
+    config: SOGPConfig, state: SOGPState, x, y, *, refactor_now=None, k=None
+) -> tuple[SOGPState, UpdateInfo]:
+    """Assimilate one sample ``(x, y)``; returns ``(new_state, info)``.
+
+    Args:
+        config: static configuration.
+        state: current state.
+        x: ``(tau, dim)`` input window.
+        y: regression: ``(p,)`` (or ``()`` when ``p == 1``) target; classification: a label,
+            ``y > 0`` the positive class (``+1``/``True``), else negative (``-1``/``0``).
+        refactor_now: optional bool scalar overriding the re-factorisation schedule
+            (default: on every ``config.refactor_every``-th deletion, inside the deletion
+            branch). Under ``vmap`` pass a flag computed from an *unbatched* step counter,
+            so that the re-factorisation stays a branch instead of becoming a select that
+            runs on every step.
+        k: optional ``kernel_vector(config, state, x)`` computed beforehand (same state and
+            window), e.g. by the OIESGP objective's forward pass.
+    """
+    grown, info = grow(config, state, x, y, k)
+    ok = ~info.skipped
+
     # Only the posterior parts go through the branches (smaller operands, cheaper branches);
     # the freed slot is marked outside.
     over = grown.size > config.capacity
@@ -317,13 +341,4 @@ def update(
         n_seen=state.n_seen + 1,
         n_skipped=state.n_skipped + (~ok).astype(jnp.int32),
     )
-    info = UpdateInfo(
-        mean=mu,
-        var=s2,
-        gamma=gamma,
-        novelty=gamma / kss,
-        full=full,
-        deleted=deleted,
-        skipped=~ok,
-    )
-    return new, info
+    return new, info._replace(deleted=deleted)
