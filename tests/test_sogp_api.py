@@ -122,6 +122,12 @@ def test_bad_inputs_raise_naming_the_argument():
     with pytest.raises(ValueError, match="finite"):
         bad = gp.params()
         gp.init(bad._replace(log_noise=jnp.asarray(jnp.nan)))
+    with pytest.raises(ValueError, match="eps"):
+        gp.init(gp.params()._replace(eps=jnp.asarray(-1.0)))
+    # concrete hyper-parameters with a traced eps (e.g. zeroed inside jit) are checked, not
+    # concretised
+    some = gp.params()
+    jax.jit(lambda e: gp.init(some._replace(eps=e)).mean)(jnp.asarray(0.0))
     with pytest.raises(ValueError, match="capacity"):
         sogp.regressor(0, TAU, D)
     with pytest.raises(ValueError, match="n_outputs"):

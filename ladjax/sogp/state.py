@@ -127,7 +127,7 @@ def _check_params(config: SOGPConfig, params: SOGPParams) -> None:
         concrete = [x for x in leaves if not is_tracer(x)]
         if not all(np.all(np.isfinite(np.asarray(x))) for x in concrete):  # numpy: no staging
             raise ValueError("params: every log hyper-parameter and eps must be finite")
-        if float(params.eps) < 0:
+        if not is_tracer(params.eps) and float(params.eps) < 0:
             raise ValueError(f"params.eps: must be >= 0, got {float(params.eps)}")
 
 
