@@ -176,9 +176,12 @@ _OME = mixture.mixture(_LEARNER, k_max=_KMAX)
 
 
 def assert_routing_in_step(ome, state):
-    """The routing copy of the bases equals the experts' bases, slot axis last (exactly)."""
+    """The routing copy of the bases equals the experts' bases, slot axis last (exactly);
+    without a copy (the default off a CPU) it stays empty."""
     gp = getattr(state.experts, "gp", state.experts)  # OIESGPState or SOGPState
     want = np.moveaxis(np.asarray(gp.basis), -3, -1)
+    if not ome.config.route_copy:
+        want = want[..., :0]
     np.testing.assert_array_equal(np.asarray(state.route_basis), want)
 
 
@@ -243,7 +246,7 @@ def test_routing_copy_follows_classifier_rebuilds_skips_and_hand_edits(rng):
     # A classifier's rebuild re-runs the online update over its BVs; non-finite samples and
     # learn=False must leave the copy as it was; a hand edit is re-synced by sync_routing.
     learner = sogp.oiesgp_classifier(capacity=5, tau=2, dim=2)
-    ome = mixture.mixture(learner, k_max=3)
+    ome = mixture.mixture(learner, k_max=3, route_copy=True)
     params = learner.params(lengthscale=1.0, amplitude=1.0, noise=0.1)
     xs = rng.normal(size=(160, 2, 2)) * 2.0
     xs[::17] = np.nan

@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from conftest import count_primitive
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 from scipy.stats import rankdata
 
@@ -323,17 +323,24 @@ def test_vmapped_schedule_is_unbatched():
     np.testing.assert_allclose(out.gp.mean[3], one.gp.mean, rtol=1e-6)
 
 
-def _replay_by_definition(config, state, params):
+_REBUILT_CLS = sogp.classifier(6, TAU, D)
+_FILL_CLS = _scan(_REBUILT_CLS.update)
+_REBUILD_CLS = jax.jit(lambda s, p: sogp.rebuild(_REBUILT_CLS.config, s, p))
+_STEP_CLS = jax.jit(
+    lambda s, x, y: sogp.update(_REBUILT_CLS.config, s, x, y, refactor_now=False)[0]
+)
+
+
+def _replay_by_definition(state, params):
     """The classifier's ``"bvs"`` rebuild by its definition: the public online update re-run,
     one BV at a time in arrival order, into an empty model with ``eps = 0``; the arrival
     stamps carried over by window."""
     active = np.asarray(state.active)
     order = np.argsort(np.where(active, np.asarray(state.stamp), np.iinfo(np.int32).max))
-    s = sogp.init(config, params._replace(eps=jnp.zeros_like(params.eps)))
-    step = jax.jit(lambda s, x, y: sogp.update(config, s, x, y, refactor_now=False)[0])
+    s = sogp.init(_REBUILT_CLS.config, params._replace(eps=jnp.zeros_like(params.eps)))
     for j in order:
         x = state.basis[j] if active[j] else jnp.full_like(state.basis[j], jnp.nan)
-        s = step(s, x, state.targets[j])
+        s = _STEP_CLS(s, x, state.targets[j])
     same = np.all(np.asarray(s.basis)[:, None] == np.asarray(state.basis)[None], axis=(-2, -1))
     stamp = np.asarray(state.stamp)[np.argmax(same & active[None], axis=1)]
     return s._replace(
@@ -349,6 +356,8 @@ def _replay_by_definition(config, state, params):
     n=st.integers(1, 20),
     scale=st.sampled_from([0.3, 1.0, 3.0, 1e9]),
 )
+@example(seed=2, n=12, scale=1e9)  # streams where a BV after a projected one enters
+@example(seed=7, n=20, scale=1e9)
 def test_classifier_rebuild_equals_the_update_replayed_over_the_bvs(seed, n, scale):
     # The rebuild gathers its kernel vectors from one batched Gram matrix and carries no
     # deletion branch; it must equal the plain online update re-run over the BVs, also after
@@ -356,25 +365,25 @@ def test_classifier_rebuild_equals_the_update_replayed_over_the_bvs(seed, n, sca
     # hyper-parameters: some samples differ from the one before only in feature 1, and a
     # length-scale of 1e9 there makes such a pair one point, so the second is projected,
     # takes no slot, and the BVs after it land in other slots than they had.
-    learner = sogp.classifier(6, TAU, D)
-    cfg = learner.config
     r = np.random.default_rng(seed)
-    xs = r.normal(size=(n, TAU, D))
-    twin = np.flatnonzero(r.random(n) < 0.4)
+    xs = r.normal(size=(20, TAU, D))
+    twin = np.flatnonzero(r.random(20) < 0.4)
     twin = twin[twin > 0]
     xs[twin, :, 0] = xs[twin - 1, :, 0]
-    xs[r.random(n) < 0.15] = np.nan  # skipped samples leave no trace
-    ys = np.sign(r.normal(size=n))
-    params = learner.params(lengthscale=0.8, amplitude=0.5, eps=1e-3, dtype=jnp.float64)
-    state, _ = _scan(learner.update)(learner.init(params), jnp.asarray(xs), jnp.asarray(ys))
+    xs[r.random(20) < 0.15] = np.nan  # skipped samples leave no trace
+    xs[n:] = np.nan  # a stream of n samples (one shape, one compile)
+    ys = np.sign(r.normal(size=20))
+    params = _REBUILT_CLS.params(lengthscale=0.8, amplitude=0.5, eps=1e-3, dtype=jnp.float64)
+    state, _ = _FILL_CLS(_REBUILT_CLS.init(params), jnp.asarray(xs), jnp.asarray(ys))
     log_l = params.kernel.log_lengthscale + np.log(np.array([0.7, scale]))
     new = params._replace(kernel=params.kernel._replace(log_lengthscale=log_l))
-    got = jax.jit(lambda s, p: sogp.rebuild(cfg, s, p))(state, new)
-    want = _replay_by_definition(cfg, state, new)
+    got = _REBUILD_CLS(state, new)
+    want = _replay_by_definition(state, new)
     np.testing.assert_array_equal(got.active, want.active)
     np.testing.assert_array_equal(got.size, want.size)
     np.testing.assert_array_equal(got.stamp, want.stamp)
     for name in ("basis", "targets", "mean", "cov", "gram", "inv_sqrt", "qc_diag"):
         a, b = np.asarray(getattr(got, name)), np.asarray(getattr(want, name))
         np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12, err_msg=name)
-    assert int(got.n_seen) == int(state.n_seen) and int(got.n_deleted) == 0
+    assert int(got.n_seen) == int(state.n_seen) and int(got.n_skipped) == int(state.n_skipped)
+    assert int(got.n_deleted) == 0

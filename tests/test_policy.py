@@ -381,11 +381,12 @@ def test_save_load_round_trip_in_a_fresh_process(tmp_path):
 
 
 def test_model_without_routing_copy_replays_alike_and_round_trips(tmp_path):
-    cfg, state = _trained()
-    cfg_n = dataclasses.replace(cfg, route_copy=False)
+    cfg_d, state_d = _trained()  # the default: decided by the backend
+    cfg = dataclasses.replace(cfg_d, route_copy=True)
+    cfg_n = dataclasses.replace(cfg_d, route_copy=False)
     demo, _ = data.assistance_task(120, seed=2)
     state_n, out_n = policy.replay(cfg_n, policy.init(cfg_n, cfg_n.params(jnp.float32)), demo)
-    _, out = policy.replay(cfg, policy.init(cfg, cfg.params(jnp.float32)), demo)
+    state, out = policy.replay(cfg, policy.init(cfg, cfg.params(jnp.float32)), demo)
     assert state_n.when.route_basis.shape[-1] == 0 and state.when.route_basis.shape[-1] > 0
     np.testing.assert_array_equal(out_n.assist, out.assist)
     np.testing.assert_allclose(out_n.p_help, out.p_help, rtol=1e-5, atol=1e-6)
@@ -398,7 +399,7 @@ def test_model_without_routing_copy_replays_alike_and_round_trips(tmp_path):
         policy.LADConfig(route_copy=1)
     # the default (None) is decided where the model is built: with the copy on a CPU
     assert policy.LADConfig().route_copy is None
-    assert (state.when.route_basis.shape[-1] > 0) is mixture.default_route_copy()
+    assert (state_d.when.route_basis.shape[-1] > 0) is mixture.default_route_copy()
 
 
 def test_truncated_foreign_and_mismatched_model_files_give_clear_errors(tmp_path):

@@ -142,6 +142,8 @@ def rebuild(
     """The state recomputed for hyper-parameters ``params`` (default: its own).
 
     Args:
+        state: a model as :func:`ladjax.sogp.update` leaves it (at most ``capacity`` BVs;
+            the classifier's replay relies on it and carries no deletion).
         method: ``"bvs"``: from the BVs alone (regression: exact GP on the BVs with their
             stored targets; classification: the online update re-run over the BVs in
             arrival order) — **discards what non-BV samples contributed**. ``"sites"``: keep

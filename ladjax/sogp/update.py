@@ -203,9 +203,9 @@ def grow(config: SOGPConfig, state: SOGPState, x, y, k=None) -> tuple[SOGPState,
 
     A full update puts ``x`` into the first free slot, so the result may hold
     ``capacity + 1`` BVs; the counters ``n_seen``, ``n_skipped`` and ``n_deleted`` are left
-    as they are and ``info.deleted`` is -1. For replays that cannot overflow (a rebuild
-    re-runs at most ``capacity`` BVs into an empty model), which then carry no deletion
-    branch. ``k``: optional ``kernel_vector(config, state, x)`` computed beforehand.
+    as they are and ``info.deleted`` is -1. Replays that cannot overflow use it to carry no
+    deletion branch (a rebuild re-runs at most ``capacity`` BVs into an empty model).
+    ``k``: optional ``kernel_vector(config, state, x)`` computed beforehand.
     """
     dtype = state.mean.dtype
     x = check_window(config, x, dtype)
