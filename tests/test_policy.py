@@ -426,6 +426,14 @@ def test_truncated_foreign_and_mismatched_model_files_give_clear_errors(tmp_path
     np.savez(tmp_path / "bad.npz", **arrays)
     with pytest.raises(ValueError, match="bv_sum"):
         policy.load_model(tmp_path / "bad.npz")
+    # right shapes, inconsistent contents: an expert claiming more BVs than it holds
+    with np.load(path) as z:
+        arrays = dict(z)
+    key = next(k for k in arrays if k.startswith(".when.experts") and k.endswith(".size"))
+    arrays[key] = arrays[key] + 1
+    np.savez(tmp_path / "counts.npz", **arrays)
+    with pytest.raises(ValueError, match=r"when\.experts: BV counts"):
+        policy.load_model(tmp_path / "counts.npz")
 
 
 def test_confidence_gate_stops_takeovers_at_the_edge_of_the_data():

@@ -90,7 +90,8 @@ def load_model(path: str | os.PathLike) -> tuple[LADConfig, LADState]:
         FileNotFoundError: if the file does not exist.
         ValueError: if the file is truncated, not a ladjax model, of a newer format version,
             or its arrays do not match the structure its config implies (the message names
-            the first mismatching leaf).
+            the first mismatching leaf), or an expert's BV count disagrees with its active
+            slots or exceeds the capacity.
     """
     path = os.fspath(path)
     header, data = read_npz(path, FORMAT, FORMAT_VERSION, "model")
@@ -115,4 +116,22 @@ def load_model(path: str | os.PathLike) -> tuple[LADConfig, LADState]:
                 f"{tuple(np.shape(ref))} for this config, got {got.dtype}{got.shape}"
             )
         leaves.append(jax.numpy.asarray(got))
-    return config, _sync_routing(config, jax.tree_util.tree_unflatten(treedef, leaves))
+    state = jax.tree_util.tree_unflatten(treedef, leaves)
+    _check_bv_counts(path, config, state)
+    return config, _sync_routing(config, state)
+
+
+def _check_bv_counts(path: str, config: LADConfig, state: LADState) -> None:
+    """Every expert's BV count must match its active slots and fit its capacity: the updates
+    and rebuilds rely on it (a rebuild replays at most ``capacity`` BVs)."""
+    for name in ("when", "how"):
+        experts = getattr(state, name).experts
+        gp = getattr(experts, "gp", experts)  # OIESGPState or SOGPState
+        size = np.asarray(gp.size)
+        n_active = np.asarray(gp.active).sum(axis=-1)
+        if np.any(size != n_active) or np.any(size > config.capacity) or np.any(size < 0):
+            raise ValueError(
+                f"{path}: {name}.experts: BV counts (size {size.tolist()}) must equal the "
+                f"active slots ({n_active.tolist()}) and be at most capacity "
+                f"{config.capacity}; the file is not a consistent ladjax model"
+            )
