@@ -74,31 +74,30 @@ def _whitened_state(state: SOGPState, params, gram, chol, mean, cov) -> SOGPStat
 def _rebuild_replay(config: SOGPConfig, state: SOGPState, params: SOGPParams) -> SOGPState:
     a = active_mask(state)
     n = a.shape[0]
-    order = jnp.argsort(jnp.where(a, state.stamp, jnp.iinfo(jnp.int32).max))
-    basis = state.basis[order]
-    xs = jnp.where(a[order][:, None, None], basis, jnp.nan)  # inactive: skipped
+    order = jnp.argsort(jnp.where(a, state.stamp, jnp.iinfo(jnp.int32).max)).astype(jnp.int32)
+    xs = jnp.where(a[order][:, None, None], state.basis[order], jnp.nan)  # inactive: skipped
     ys = state.targets[order]
-    # Every kernel value the replay needs, in one batched evaluation: k(b_i, b_j) in arrival
-    # order. The replay then gathers its kernel vectors instead of evaluating them one BV at
-    # a time (51 sequential kernel rows at the paper's capacity).
-    gram = config.kernel_fn(params.kernel, basis[:, None], basis[None, :])
+    # Every kernel value the replay needs, in one batched evaluation under the new
+    # hyper-parameters; the replay gathers its kernel vectors from it instead of evaluating
+    # them one BV at a time (51 sequential kernel rows at the paper's capacity).
+    gram = bv_gram(config, state, params)
     fresh = init(config, params._replace(eps=jnp.zeros_like(params.eps)))  # every BV re-enters
 
-    def body(carry, txy):
-        # ``src[j]``: which replayed BV sits in slot ``j`` (a BV that is no longer novel
-        # under the new hyper-parameters is projected and takes no slot).
+    def body(carry, ixy):
+        # ``src[j]``: the slot of ``state`` whose BV sits in replayed slot ``j`` (a BV that
+        # is no longer novel under the new hyper-parameters is projected and takes no slot).
         s, src = carry
-        t, x, y = txy
+        i, x, y = ixy
         free = jnp.argmin(s.active)
         # The model holds at most ``capacity`` BVs, so the replay never needs a deletion.
-        s, info = grow(config, s, x, y, k=jnp.where(s.active, gram[src, t], 0.0))
-        return (s, src.at[free].set(jnp.where(info.full, t, src[free]))), None
+        s, info = grow(config, s, x, y, k=jnp.where(s.active, gram[src, i], 0.0))
+        return (s, src.at[free].set(jnp.where(info.full, i, src[free]))), None
 
     start = (fresh, jnp.zeros((n,), jnp.int32))
-    (replayed, src), _ = jax.lax.scan(body, start, (jnp.arange(n, dtype=jnp.int32), xs, ys))
+    (replayed, src), _ = jax.lax.scan(body, start, (order, xs, ys))
     return replayed._replace(
         params=params,
-        stamp=jnp.where(replayed.active, state.stamp[order][src], 0),
+        stamp=jnp.where(replayed.active, state.stamp[src], 0),
         n_seen=state.n_seen,
         n_skipped=state.n_skipped,
     )
