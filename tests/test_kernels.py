@@ -63,6 +63,30 @@ def test_slot_last_rows_equal_the_kernel(x, ls, amp, rho):
         np.testing.assert_allclose(got[0], want, rtol=1e-13, atol=1e-300)
 
 
+@given(windows, st.lists(positive, min_size=D, max_size=D), positive, st.floats(0.5, 3.0))
+def test_slot_last_gram_equals_the_kernel_gram(x, ls, amp, rho):
+    """The slot-last Gram matrix (rebuilds, BV sums) is the kernel's Gram matrix (float64),
+    with the diagonal exactly ``sigma_f^2`` (``kappa = 1``).
+
+    It scales the windows before differencing them, so the scaled squared distance ``q``
+    carries a round-off of about ``eps q`` (``q`` reaches ~1e4 here), which ``exp(-q / 2)``
+    turns into a relative error of the same size: hence ``rtol = 1e-11``.
+    """
+    x = jnp.asarray(x)
+    slot_last = jnp.moveaxis(x, 0, -1)  # (tau, d, N)
+    p = kernels.recursive_ard_params(np.array(ls), amp, rho, dtype=jnp.float64)
+    got = np.asarray(kernels.recursive_ard_slot_gram(p, slot_last))
+    np.testing.assert_allclose(
+        got, kernels.gram(kernels.recursive_ard, p, x), rtol=1e-11, atol=1e-300
+    )
+    np.testing.assert_array_equal(np.diag(got), np.full(len(x), kernels.amplitude(p)))
+    for shape in [(D,), (TAU, D)]:
+        pa = kernels.ard_params(np.full(shape, ls[0]), amp, dtype=jnp.float64)
+        got = np.asarray(kernels.ard_slot_gram(pa, slot_last[None]))[0]  # with a batch axis
+        np.testing.assert_allclose(got, kernels.gram(kernels.ard, pa, x), rtol=1e-11, atol=1e-300)
+        np.testing.assert_array_equal(np.diag(got), np.full(len(x), kernels.amplitude(pa)))
+
+
 def test_cross_matches_gram_and_ard_shapes():
     x = jnp.asarray(np.random.default_rng(0).normal(size=(N, TAU, D)))
     p = kernels.recursive_ard_params(1.3, 0.1, 1.01, dim=D, dtype=jnp.float64)

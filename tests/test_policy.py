@@ -138,9 +138,10 @@ def test_step_compiles_with_ladjax_xla_options():
         pytest.skip("the installed jaxlib has no such option (or LADJAX_XLA_DEFAULTS is set)")
     model = policy.lad(**SMALL)
     state = model.init(model.params(jnp.float32))
-    hlo = model.step.jitted.lower(state, _obs(0), None).compile().as_text()
+    label = Label(h=np.True_, a=np.ones(2, np.float32))  # the learning step has reductions
+    hlo = model.step.jitted.lower(state, _obs(0), label).compile().as_text()
     assert "__ynn_fusion" not in hlo
-    plain = jax.jit(lambda s, o: policy.step(model.config, s, o)).lower(state, _obs(0))
+    plain = jax.jit(lambda s, o, y: policy.step(model.config, s, o, y)).lower(state, _obs(0), label)
     assert "__ynn_fusion" in plain.compile().as_text()  # so the check above can fail
 
 

@@ -5,8 +5,10 @@ from ladjax.kernels.params import ARDParams, RecursiveARDParams, ard_params, rec
 from ladjax.kernels.recursive_ard import (
     amplitude,
     ard,
+    ard_slot_gram,
     ard_slot_rows,
     recursive_ard,
+    recursive_ard_slot_gram,
     recursive_ard_slot_rows,
 )
 
@@ -17,10 +19,12 @@ __all__ = [
     "amplitude",
     "ard",
     "ard_params",
+    "ard_slot_gram",
     "ard_slot_rows",
     "cross",
     "gram",
     "recursive_ard",
     "recursive_ard_params",
+    "recursive_ard_slot_gram",
     "recursive_ard_slot_rows",
 ]

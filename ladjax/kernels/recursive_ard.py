@@ -59,6 +59,43 @@ def ard(
     return jnp.exp(params.log_amplitude) * jnp.exp(-0.5 * sq)
 
 
+# Slot-last layout ``(..., tau, d, m)``: the sums over the ``d`` features are written out as
+# ``d`` elementwise terms. XLA's CPU backend vectorises a reduction over a non-minor axis
+# poorly; the unrolled sum runs across contiguous slots (about 2x faster for a Gram matrix at
+# ``m = 51, tau = 10, d = 19``).
+def _slot_sq_dist(log_lengthscale, basis, x):
+    """``sum_k ((basis[..., k, :] - x[:, k, None]) / l_k)^2``: ``(..., tau, m)`` for a slot-last
+    ``basis (..., tau, d, m)`` and a window ``x (tau, d)``; ``l`` is ``(d,)`` or ``(tau, d)``."""
+    inv_l = jnp.exp(-log_lengthscale)
+    sq = 0.0
+    for k in range(basis.shape[-2]):
+        diff = (basis[..., k, :] - x[..., k, None]) * inv_l[..., k, None]
+        sq = sq + diff * diff
+    return sq
+
+
+def _slot_sq_gram(log_lengthscale, basis):
+    """``(..., tau, m, m)`` scaled squared distances between the slots of ``basis``
+    ``(..., tau, d, m)`` at every lag."""
+    inv_l = jnp.exp(-log_lengthscale)
+    sq = 0.0
+    for k in range(basis.shape[-2]):
+        col = basis[..., k, :] * inv_l[..., k, None]  # (..., tau, m)
+        diff = col[..., :, None] - col[..., None, :]
+        sq = sq + diff * diff
+    return sq
+
+
+def _recursion(params: RecursiveARDParams, sq, axis: int):
+    """``sigma_f^2 kappa_tau`` from the per-lag distances ``sq``, the lag on ``axis``."""
+    inv_rho = jnp.exp(-params.log_rho)
+    lags = jnp.moveaxis(sq, axis, 0)
+    kappa = jnp.ones(lags.shape[1:], sq.dtype)
+    for j in range(lags.shape[0]):
+        kappa = jnp.exp(-0.5 * lags[j] + (kappa - 1.0) * inv_rho)
+    return jnp.exp(params.log_amplitude) * kappa
+
+
 def recursive_ard_slot_rows(
     params: RecursiveARDParams,
     basis: Float[Array, "... tau d m"],
@@ -68,17 +105,20 @@ def recursive_ard_slot_rows(
     slot-last, ``(..., tau, d, m)``.
 
     The same arithmetic as :func:`recursive_ard` over a ``(m, tau, d)`` basis (equal up to
-    the order of the sum over ``d``), laid out so that the reduction over the ``d`` features
-    runs across contiguous slots: on a CPU this vectorises where the feature-minor layout
-    does not (about 3x faster at ``m = 51, tau = 10, d = 19``).
+    the order of the sum over ``d``), laid out so that the sum over the ``d`` features runs
+    across contiguous slots: on a CPU this vectorises where the feature-minor layout does
+    not (about 3x faster at ``m = 51, tau = 10, d = 19``).
     """
-    diff = (basis - x[..., None]) * jnp.exp(-params.log_lengthscale)[:, None]
-    sq = jnp.sum(diff * diff, axis=-2)  # (..., tau, m)
-    inv_rho = jnp.exp(-params.log_rho)
-    kappa = jnp.ones(sq.shape[:-2] + sq.shape[-1:], sq.dtype)
-    for j in range(sq.shape[-2]):
-        kappa = jnp.exp(-0.5 * sq[..., j, :] + (kappa - 1.0) * inv_rho)
-    return jnp.exp(params.log_amplitude) * kappa
+    return _recursion(params, _slot_sq_dist(params.log_lengthscale, basis, x), axis=-2)
+
+
+def recursive_ard_slot_gram(
+    params: RecursiveARDParams, basis: Float[Array, "... tau d m"]
+) -> Float[Array, "... m m"]:
+    """The Gram matrix ``recursive_ard(params, b_i, b_j)`` of the slots of a slot-last basis
+    ``(..., tau, d, m)`` (equal to :func:`ladjax.kernels.gram` up to round-off; the diagonal
+    is ``sigma_f^2`` exactly)."""
+    return _recursion(params, _slot_sq_gram(params.log_lengthscale, basis), axis=-3)
 
 
 def ard_slot_rows(
@@ -88,8 +128,13 @@ def ard_slot_rows(
 ) -> Float[Array, "... m"]:
     """``ard(params, basis[..., j], x)`` for every slot ``j`` of a slot-last basis
     ``(..., tau, d, m)`` (see :func:`recursive_ard_slot_rows`)."""
-    diff = (basis - x[..., None]) * jnp.exp(-params.log_lengthscale)[..., None]
-    sq = jnp.sum(diff * diff, axis=(-3, -2))
+    sq = jnp.sum(_slot_sq_dist(params.log_lengthscale, basis, x), axis=-2)
+    return jnp.exp(params.log_amplitude) * jnp.exp(-0.5 * sq)
+
+
+def ard_slot_gram(params: ARDParams, basis: Float[Array, "... tau d m"]) -> Float[Array, "... m m"]:
+    """The Gram matrix ``ard(params, b_i, b_j)`` of the slots of a slot-last basis."""
+    sq = jnp.sum(_slot_sq_gram(params.log_lengthscale, basis), axis=-3)
     return jnp.exp(params.log_amplitude) * jnp.exp(-0.5 * sq)
 
 

@@ -212,12 +212,11 @@ def bv_sum(config: SOGPConfig, gp: SOGPState) -> Float[Array, ""]:
     """``S = sum_ij kappa(b_i, b_j)`` over the active BVs, recomputed in ``O(M^2)``.
 
     Evaluates the kernel on the stored windows (not ``gp.gram``), so it is an independent
-    check of the incremental bookkeeping; it goes through the slot-last kernel rows of
-    routing, which vectorise over the slots (about 2x faster on a CPU at the paper's sizes).
+    check of the incremental bookkeeping; it goes through the slot-last Gram matrix, which
+    vectorises over the slots (about 2x faster on a CPU at the paper's sizes).
     """
     kp = gp.params.kernel
-    basis_t = _slot_last(gp.basis)
-    rows = jax.vmap(lambda b: config.slot_rows_fn(kp, basis_t, b))(gp.basis)
+    rows = config.slot_gram_fn(kp, _slot_last(gp.basis))
     mask = gp.active[:, None] & gp.active[None, :]
     return jnp.sum(jnp.where(mask, rows, 0.0)) / amplitude(kp)
 

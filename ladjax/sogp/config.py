@@ -22,9 +22,11 @@ from ladjax.kernels import (
     RecursiveARDParams,
     ard,
     ard_params,
+    ard_slot_gram,
     ard_slot_rows,
     recursive_ard,
     recursive_ard_params,
+    recursive_ard_slot_gram,
     recursive_ard_slot_rows,
 )
 
@@ -35,6 +37,8 @@ DeletionScore = Literal["kl", "alpha"]
 KERNELS = {"recursive_ard": recursive_ard, "ard": ard}
 # The same kernels over a slot-last basis ``(..., tau, d, m)`` against one window.
 SLOT_ROWS = {"recursive_ard": recursive_ard_slot_rows, "ard": ard_slot_rows}
+# Their Gram matrices over the slots of a slot-last basis.
+SLOT_GRAMS = {"recursive_ard": recursive_ard_slot_gram, "ard": ard_slot_gram}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -98,6 +102,11 @@ class SOGPConfig:
     def slot_rows_fn(self):
         """The kernel over a slot-last basis ``(..., tau, d, m)`` against one window."""
         return SLOT_ROWS[self.kernel]
+
+    @property
+    def slot_gram_fn(self):
+        """The kernel's Gram matrix over the slots of a slot-last basis ``(..., tau, d, m)``."""
+        return SLOT_GRAMS[self.kernel]
 
 
 class SOGPParams(NamedTuple):

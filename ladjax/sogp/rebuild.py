@@ -31,7 +31,7 @@ def bv_gram(config: SOGPConfig, state: SOGPState, params: SOGPParams | None = No
     p = state.params if params is None else params
     a = active_mask(state)
     both = a[:, None] & a[None, :]
-    k = config.kernel_fn(p.kernel, state.basis[:, None], state.basis[None, :])
+    k = config.slot_gram_fn(p.kernel, jnp.moveaxis(state.basis, -3, -1))
     return jnp.where(both, k, jnp.eye(a.shape[0], dtype=k.dtype))
 
 
