@@ -23,7 +23,7 @@ from jax.scipy.linalg import cho_solve, solve_triangular
 
 from ladjax.sogp.config import SOGPConfig, SOGPParams
 from ladjax.sogp.state import SOGPState, active_mask, init
-from ladjax.sogp.update import grow
+from ladjax.sogp.update import _assimilate, _posterior
 
 
 def bv_gram(config: SOGPConfig, state: SOGPState, params: SOGPParams | None = None):
@@ -75,31 +75,47 @@ def _rebuild_replay(config: SOGPConfig, state: SOGPState, params: SOGPParams) ->
     a = active_mask(state)
     n = a.shape[0]
     order = jnp.argsort(jnp.where(a, state.stamp, jnp.iinfo(jnp.int32).max)).astype(jnp.int32)
-    xs = jnp.where(a[order][:, None, None], state.basis[order], jnp.nan)  # inactive: skipped
-    ys = state.targets[order]
     # Every kernel value the replay needs, in one batched evaluation under the new
     # hyper-parameters; the replay gathers its kernel vectors from it instead of evaluating
     # them one BV at a time (51 sequential kernel rows at the paper's capacity).
     gram = bv_gram(config, state, params)
     fresh = init(config, params._replace(eps=jnp.zeros_like(params.eps)))  # every BV re-enters
 
-    def body(carry, ixy):
+    def body(carry, i):
         # ``src[j]``: the slot of ``state`` whose BV sits in replayed slot ``j`` (a BV that
         # is no longer novel under the new hyper-parameters is projected and takes no slot).
-        s, src = carry
-        i, x, y = ixy
-        free = jnp.argmin(s.active)
-        # The model holds at most ``capacity`` BVs, so the replay never needs a deletion.
-        s, info = grow(config, s, x, y, k=jnp.where(s.active, gram[src, i], 0.0))
-        return (s, src.at[free].set(jnp.where(info.full, i, src[free]))), None
+        # The loop carries only the posterior and ``src``: the windows, targets, stamps and
+        # ``K_B`` of the replayed slots are gathered through ``src`` afterwards.
+        post, active, size, src = carry
+        y = state.targets[i]
+        ok = a[i] & jnp.all(jnp.isfinite(y))
+        k = jnp.where(active, gram[src, i], 0.0)
+        step = _assimilate(config, fresh.params, post, active, size, k, jnp.where(ok, y, 0.0), ok)
+        full, free = step.full, step.free
+        post = post._replace(inv_sqrt=step.inv_sqrt, mean=step.mean, cov=step.cov)
+        active = active.at[free].set(active[free] | full)
+        src = src.at[free].set(jnp.where(full, i, src[free]))
+        return (post, active, size + full.astype(jnp.int32), src), None
 
-    start = (fresh, jnp.zeros((n,), jnp.int32))
-    (replayed, src), _ = jax.lax.scan(body, start, (order, xs, ys))
-    return replayed._replace(
+    start = (_posterior(fresh), fresh.active, fresh.size, jnp.zeros((n,), jnp.int32))
+    (post, active, size, src), _ = jax.lax.scan(body, start, order)
+    both = active[:, None] & active[None, :]
+    w = post.inv_sqrt
+    # diag(Q + C) = diag(W^T cov W), which the online update tracks incrementally.
+    qc_diag = jnp.where(active, jnp.sum(w * (post.cov @ w), axis=0), 0.0)
+    return state._replace(
         params=params,
-        stamp=jnp.where(replayed.active, state.stamp[src], 0),
-        n_seen=state.n_seen,
-        n_skipped=state.n_skipped,
+        basis=jnp.where(active[:, None, None], state.basis[src], fresh.basis),
+        targets=jnp.where(active[:, None], state.targets[src], fresh.targets),
+        stamp=jnp.where(active, state.stamp[src], 0),
+        mean=post.mean,
+        cov=post.cov,
+        gram=jnp.where(both, gram[src][:, src], fresh.gram),
+        inv_sqrt=w,
+        qc_diag=qc_diag,
+        active=active,
+        size=size,
+        n_deleted=fresh.n_deleted,
     )
 
 

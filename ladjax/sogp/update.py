@@ -198,42 +198,42 @@ def refactor(state: SOGPState) -> SOGPState:
     return state._replace(**post._asdict())
 
 
-def grow(config: SOGPConfig, state: SOGPState, x, y, k=None) -> tuple[SOGPState, UpdateInfo]:
-    """:func:`update` up to, not including, the deletion that restores ``capacity``.
+class _Assimilated(NamedTuple):
+    """One sample's effect on the whitened posterior (shared by :func:`grow` and the
+    classifier rebuild's replay, which keeps its own books of the BV windows)."""
 
-    A full update puts ``x`` into the first free slot, so the result may hold
-    ``capacity + 1`` BVs; the counters ``n_seen``, ``n_skipped`` and ``n_deleted`` are left
-    as they are and ``info.deleted`` is -1. Replays that cannot overflow use it to carry no
-    deletion branch (a rebuild re-runs at most ``capacity`` BVs into an empty model).
-    ``k``: optional ``kernel_vector(config, state, x)`` computed beforehand.
-    """
-    dtype = state.mean.dtype
-    x = check_window(config, x, dtype)
-    y = check_target(config, y, dtype)
-    # A non-finite sample is replaced by zeros and given zero weight (q = r = 0, no new BV),
-    # which leaves mean, cov and the BV set exactly as they were.
-    ok = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(y))
-    x = jnp.where(ok, x, 0.0)
-    y = jnp.where(ok, y, 0.0)
+    inv_sqrt: Array  # W with the new BV's row where ``full``
+    mean: Array
+    cov: Array
+    full: Array  # the sample entered slot ``free`` as a BV
+    free: Array  # the first free slot
+    t: Array  # the update direction: mean += scale t q^T, cov += scale r t t^T
+    scale_r: Array  # scale * r
+    w_row: Array  # W's new row (used where ``full``)
+    info: UpdateInfo  # ``deleted`` is -1
 
+
+def _assimilate(
+    config: SOGPConfig, params, post: _Posterior, active, size, k, y, ok
+) -> _Assimilated:
+    """The posterior after one sample with kernel vector ``k`` (0 on inactive slots) and
+    target ``y`` (zeros where not ``ok``; then ``q = r = 0``: nothing changes)."""
+    dtype = post.mean.dtype
     u = jnp.finfo(dtype).eps
-    params = state.params
     noise = jnp.exp(params.log_noise)
     kss = amplitude(params.kernel)
-    k = kernel_vector(config, state, x) if k is None else jnp.where(ok, k, 0.0)
-    w = state.inv_sqrt @ k
+    w = post.inv_sqrt @ k
     gamma = jnp.maximum(kss - w @ w, 0.0)
-    sw = state.cov @ w
-    mu = w @ state.mean
+    sw = post.cov @ w
+    mu = w @ post.mean
     s2 = jnp.maximum(gamma + w @ sw, u * kss)
     q, r = _coefficients(config, y, mu, s2, noise)
     q = jnp.where(ok, q, 0.0)
     r = jnp.where(ok, r, 0.0)
 
-    m = state.size
-    full = ok & ((gamma > jnp.maximum(params.eps, 100.0 * u) * kss) | (m == 0))
-    free = jnp.argmin(state.active)  # first free slot (one always exists: M = capacity + 1)
-    slot = jnp.arange(state.mean.shape[0]) == free
+    full = ok & ((gamma > jnp.maximum(params.eps, 100.0 * u) * kss) | (size == 0))
+    free = jnp.argmin(active)  # first free slot (one always exists: M = capacity + 1)
+    slot = jnp.arange(post.mean.shape[0]) == free
     g = jnp.sqrt(jnp.maximum(gamma, u * kss))
     # Full: the new whitened coordinate (prior N(0, 1)) enters with W's new row
     # [-w^T W / g, 1 / g] (the inverse of L's new row [w, g]).
@@ -241,32 +241,10 @@ def grow(config: SOGPConfig, state: SOGPState, x, y, k=None) -> tuple[SOGPState,
     # eta = 1 / (1 + gamma r) (Csato & Opper).
     t = jnp.where(full & slot, g, sw)
     scale = jnp.where(full, 1.0, 1.0 / (1.0 + gamma * r))
-    mean = state.mean + scale * jnp.outer(t, q)
-    cov = state.cov + (scale * r) * jnp.outer(t, t)
-
-    sel = full & slot
-    # New row/column of K_B, new row of W (the inverse of L's new row [w, g]); in place.
-    k_row = jnp.where(slot, kss, k)
-    gram = state.gram.at[free].set(jnp.where(full, k_row, state.gram[free]))
-    gram = gram.at[:, free].set(jnp.where(full, k_row, state.gram[:, free]))
-    w_row = jnp.where(slot, 1.0 / g, -(w @ state.inv_sqrt) / g)
-    inv_sqrt = state.inv_sqrt.at[free].set(jnp.where(full, w_row, state.inv_sqrt[free]))
-    # diag(Q + C) = diag(W^T cov W) gains scale r (W^T t)^2, and w_row^2 from the new row.
-    wt = inv_sqrt.T @ t
-    qc_diag = state.qc_diag + (scale * r) * wt * wt + jnp.where(full, w_row * w_row, 0.0)
-    grown = state._replace(
-        basis=state.basis.at[free].set(jnp.where(full, x, state.basis[free])),
-        targets=state.targets.at[free].set(jnp.where(full, y, state.targets[free])),
-        stamp=state.stamp.at[free].set(jnp.where(full, state.n_seen, state.stamp[free])),
-        mean=mean,
-        cov=cov,
-        gram=gram,
-        inv_sqrt=inv_sqrt,
-        qc_diag=qc_diag,
-        active=state.active | sel,
-        size=m + full.astype(jnp.int32),
-    )
-
+    mean = post.mean + scale * jnp.outer(t, q)
+    cov = post.cov + (scale * r) * jnp.outer(t, t)
+    w_row = jnp.where(slot, 1.0 / g, -(w @ post.inv_sqrt) / g)
+    inv_sqrt = post.inv_sqrt.at[free].set(jnp.where(full, w_row, post.inv_sqrt[free]))
     info = UpdateInfo(
         mean=mu,
         var=s2,
@@ -276,7 +254,50 @@ def grow(config: SOGPConfig, state: SOGPState, x, y, k=None) -> tuple[SOGPState,
         deleted=jnp.asarray(-1, jnp.int32),
         skipped=~ok,
     )
-    return grown, info
+    return _Assimilated(inv_sqrt, mean, cov, full, free, t, scale * r, w_row, info)
+
+
+def grow(config: SOGPConfig, state: SOGPState, x, y, k=None) -> tuple[SOGPState, UpdateInfo]:
+    """:func:`update` up to, not including, the deletion that restores ``capacity``.
+
+    A full update puts ``x`` into the first free slot, so the result may hold
+    ``capacity + 1`` BVs; the counters ``n_seen``, ``n_skipped`` and ``n_deleted`` are left
+    as they are and ``info.deleted`` is -1. ``k``: optional ``kernel_vector(config, state,
+    x)`` computed beforehand.
+    """
+    dtype = state.mean.dtype
+    x = check_window(config, x, dtype)
+    y = check_target(config, y, dtype)
+    # A non-finite sample is replaced by zeros and given zero weight (q = r = 0, no new BV),
+    # which leaves mean, cov and the BV set exactly as they were.
+    ok = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(y))
+    x = jnp.where(ok, x, 0.0)
+    y = jnp.where(ok, y, 0.0)
+    k = kernel_vector(config, state, x) if k is None else jnp.where(ok, k, 0.0)
+    a = _assimilate(config, state.params, _posterior(state), state.active, state.size, k, y, ok)
+    full, free = a.full, a.free
+    slot = jnp.arange(state.mean.shape[0]) == free
+
+    # New row/column of K_B; in place.
+    k_row = jnp.where(slot, amplitude(state.params.kernel), k)
+    gram = state.gram.at[free].set(jnp.where(full, k_row, state.gram[free]))
+    gram = gram.at[:, free].set(jnp.where(full, k_row, state.gram[:, free]))
+    # diag(Q + C) = diag(W^T cov W) gains scale r (W^T t)^2, and w_row^2 from the new row.
+    wt = a.inv_sqrt.T @ a.t
+    qc_diag = state.qc_diag + a.scale_r * wt * wt + jnp.where(full, a.w_row * a.w_row, 0.0)
+    grown = state._replace(
+        basis=state.basis.at[free].set(jnp.where(full, x, state.basis[free])),
+        targets=state.targets.at[free].set(jnp.where(full, y, state.targets[free])),
+        stamp=state.stamp.at[free].set(jnp.where(full, state.n_seen, state.stamp[free])),
+        mean=a.mean,
+        cov=a.cov,
+        gram=gram,
+        inv_sqrt=a.inv_sqrt,
+        qc_diag=qc_diag,
+        active=state.active | (full & slot),
+        size=state.size + full.astype(jnp.int32),
+    )
+    return grown, a.info
 
 
 def update(
