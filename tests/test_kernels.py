@@ -23,6 +23,16 @@ def direct_loop(lengthscale, amplitude, rho, s1, s2):
 
 
 positive = st.floats(0.2, 3.0)
+
+
+def _distinct(ls, shape):
+    """ARD length-scales of ``shape`` with a different value in every entry (so that a
+    permutation of lags or features cannot pass unnoticed), built from ``ls``."""
+    size = int(np.prod(shape))
+    base = np.asarray(ls)[np.arange(size) % len(ls)]
+    return (base * np.linspace(0.8, 1.25, size)).reshape(shape)
+
+
 windows = st.integers(0, 2**31 - 1).map(
     lambda seed: np.random.default_rng(seed).normal(size=(N, TAU, D))
 )
@@ -57,10 +67,13 @@ def test_slot_last_rows_equal_the_kernel(x, ls, amp, rho):
     want = kernels.cross(kernels.recursive_ard, p, x[:-1], x[-1])
     np.testing.assert_allclose(got[0], want, rtol=1e-13, atol=1e-300)
     for shape in [(D,), (TAU, D)]:
-        pa = kernels.ard_params(np.full(shape, ls[0]), amp, dtype=jnp.float64)
+        pa = kernels.ard_params(_distinct(ls, shape), amp, dtype=jnp.float64)
         got = kernels.ard_slot_rows(pa, slot_last, x[-1])
         want = kernels.cross(kernels.ard, pa, x[:-1], x[-1])
-        np.testing.assert_allclose(got[0], want, rtol=1e-13, atol=1e-300)
+        # The slot-last ARD sums features, then lags (``ard`` sums both at once): the order
+        # differs, and exp(-q / 2) turns the round-off eps q of the sum (q ~ 1e3 here) into
+        # a relative error of that size.
+        np.testing.assert_allclose(got[0], want, rtol=1e-11, atol=1e-300)
 
 
 @given(windows, st.lists(positive, min_size=D, max_size=D), positive, st.floats(0.5, 3.0))
@@ -81,7 +94,7 @@ def test_slot_last_gram_equals_the_kernel_gram(x, ls, amp, rho):
     )
     np.testing.assert_array_equal(np.diag(got), np.full(len(x), kernels.amplitude(p)))
     for shape in [(D,), (TAU, D)]:
-        pa = kernels.ard_params(np.full(shape, ls[0]), amp, dtype=jnp.float64)
+        pa = kernels.ard_params(_distinct(ls, shape), amp, dtype=jnp.float64)
         got = np.asarray(kernels.ard_slot_gram(pa, slot_last[None]))[0]  # with a batch axis
         np.testing.assert_allclose(got, kernels.gram(kernels.ard, pa, x), rtol=1e-11, atol=1e-300)
         np.testing.assert_array_equal(np.diag(got), np.full(len(x), kernels.amplitude(pa)))

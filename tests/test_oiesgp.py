@@ -387,3 +387,22 @@ def test_classifier_rebuild_equals_the_update_replayed_over_the_bvs(seed, n, sca
         np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12, err_msg=name)
     assert int(got.n_seen) == int(state.n_seen) and int(got.n_skipped) == int(state.n_skipped)
     assert int(got.n_deleted) == 0
+
+
+def test_classifier_rebuild_skips_a_bv_whose_window_is_not_finite():
+    # Not reachable through the API (a BV's window is finite), but a hand-edited state must
+    # not poison the rebuilt posterior: the BV is skipped as the online update would skip it.
+    r = np.random.default_rng(5)
+    params = _REBUILT_CLS.params(lengthscale=0.8, amplitude=0.5, eps=1e-3, dtype=jnp.float64)
+    xs, ys = r.normal(size=(20, TAU, D)), np.sign(r.normal(size=20))
+    xs[5:] = np.nan
+    state, _ = _FILL_CLS(_REBUILT_CLS.init(params), jnp.asarray(xs), jnp.asarray(ys))
+    slot = int(np.flatnonzero(np.asarray(state.active))[2])
+    broken = state._replace(basis=state.basis.at[slot, 0, 0].set(jnp.nan))
+    got = _REBUILD_CLS(broken, params)
+    want = _replay_by_definition(broken, params)
+    assert int(got.size) == int(state.size) - 1
+    for name in ("mean", "cov", "inv_sqrt", "qc_diag"):
+        a, b = np.asarray(getattr(got, name)), np.asarray(getattr(want, name))
+        assert np.all(np.isfinite(a)), name
+        np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12, err_msg=name)

@@ -84,12 +84,13 @@ def _rebuild_replay(config: SOGPConfig, state: SOGPState, params: SOGPParams) ->
     def body(carry, i):
         # ``src[j]``: the slot of ``state`` whose BV sits in replayed slot ``j`` (a BV that
         # is no longer novel under the new hyper-parameters is projected and takes no slot).
-        # The loop carries only the posterior and ``src``: the windows, targets, stamps and
-        # ``K_B`` of the replayed slots are gathered through ``src`` afterwards.
+        # The loop carries the posterior, the replayed slots' mask and count, and ``src``: the
+        # windows, targets, stamps and ``K_B`` of the replayed slots are gathered through
+        # ``src`` afterwards (``post.qc_diag`` stays as it is; it is recomputed at the end).
         post, active, size, src = carry
         y = state.targets[i]
-        ok = a[i] & jnp.all(jnp.isfinite(y))
-        k = jnp.where(active, gram[src, i], 0.0)
+        ok = a[i] & jnp.all(jnp.isfinite(state.basis[i])) & jnp.all(jnp.isfinite(y))
+        k = jnp.where(active & ok, gram[src, i], 0.0)
         step = _assimilate(config, fresh.params, post, active, size, k, jnp.where(ok, y, 0.0), ok)
         full, free = step.full, step.free
         post = post._replace(inv_sqrt=step.inv_sqrt, mean=step.mean, cov=step.cov)

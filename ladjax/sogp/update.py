@@ -217,7 +217,8 @@ def _assimilate(
     config: SOGPConfig, params, post: _Posterior, active, size, k, y, ok
 ) -> _Assimilated:
     """The posterior after one sample with kernel vector ``k`` (0 on inactive slots) and
-    target ``y`` (zeros where not ``ok``; then ``q = r = 0``: nothing changes)."""
+    target ``y``. Where not ``ok``, ``y`` must be finite (zeros) and ``k`` finite; then
+    ``q = r = 0`` and nothing changes."""
     dtype = post.mean.dtype
     u = jnp.finfo(dtype).eps
     noise = jnp.exp(params.log_noise)
