@@ -23,7 +23,7 @@ from jax.scipy.linalg import cho_solve, solve_triangular
 
 from ladjax.sogp.config import SOGPConfig, SOGPParams
 from ladjax.sogp.state import SOGPState, active_mask, init
-from ladjax.sogp.update import _assimilate, _posterior
+from ladjax.sogp.update import _assimilate, _posterior, qc_diagonal
 
 
 def bv_gram(config: SOGPConfig, state: SOGPState, params: SOGPParams | None = None):
@@ -60,14 +60,13 @@ def _whitened_state(state: SOGPState, params, gram, chol, mean, cov) -> SOGPStat
     eye = jnp.eye(a.shape[0], dtype=state.mean.dtype)
     cov = 0.5 * (cov + cov.T)
     inv_sqrt = solve_triangular(chol, eye, lower=True)
-    qc_diag = jnp.sum(inv_sqrt * (cov @ inv_sqrt), axis=0)
     return state._replace(
         params=params,
         mean=jnp.where(a[:, None], mean, 0.0),
         cov=jnp.where(both, cov, eye),
         gram=gram,
         inv_sqrt=inv_sqrt,
-        qc_diag=jnp.where(a, qc_diag, 0.0),
+        qc_diag=qc_diagonal(inv_sqrt, cov, a),
     )
 
 
@@ -101,9 +100,6 @@ def _rebuild_replay(config: SOGPConfig, state: SOGPState, params: SOGPParams) ->
     start = (_posterior(fresh), fresh.active, fresh.size, jnp.zeros((n,), jnp.int32))
     (post, active, size, src), _ = jax.lax.scan(body, start, order)
     both = active[:, None] & active[None, :]
-    w = post.inv_sqrt
-    # diag(Q + C) = diag(W^T cov W), which the online update tracks incrementally.
-    qc_diag = jnp.where(active, jnp.sum(w * (post.cov @ w), axis=0), 0.0)
     return state._replace(
         params=params,
         basis=jnp.where(active[:, None, None], state.basis[src], fresh.basis),
@@ -112,8 +108,8 @@ def _rebuild_replay(config: SOGPConfig, state: SOGPState, params: SOGPParams) ->
         mean=post.mean,
         cov=post.cov,
         gram=jnp.where(both, gram[src][:, src], fresh.gram),
-        inv_sqrt=w,
-        qc_diag=qc_diag,
+        inv_sqrt=post.inv_sqrt,
+        qc_diag=qc_diagonal(post.inv_sqrt, post.cov, active),
         active=active,
         size=size,
         n_deleted=fresh.n_deleted,

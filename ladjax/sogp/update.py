@@ -90,6 +90,12 @@ def _posterior(state: SOGPState) -> _Posterior:
     return _Posterior(state.inv_sqrt, state.mean, state.cov, state.qc_diag)
 
 
+def qc_diagonal(inv_sqrt, cov, active) -> Array:
+    """``diag(Q + C) = diag(W^T cov W)`` on the active slots (0 elsewhere), in O(m^3): what
+    :func:`update` tracks incrementally, recomputed from a fresh ``W`` and ``cov``."""
+    return jnp.where(active, jnp.sum(inv_sqrt * (cov @ inv_sqrt), axis=0), 0.0)
+
+
 def _pad_slot(a, slot, dtype):
     """Identity row/column at ``slot`` of a square matrix (the inactive-slot convention)."""
     cross = slot[:, None] | slot[None, :]
@@ -178,12 +184,11 @@ def _refactor_posterior(post: _Posterior, gram, active) -> _Posterior:
     cov = rot @ post.cov @ rot.T
     cov = 0.5 * (cov + cov.T)
     inv_sqrt = solve_triangular(chol, eye, lower=True)
-    qc_diag = jnp.sum(inv_sqrt * (cov @ inv_sqrt), axis=0)
     return _Posterior(
         inv_sqrt=inv_sqrt,
         mean=rot @ post.mean,
         cov=cov,
-        qc_diag=jnp.where(active, qc_diag, 0.0),
+        qc_diag=qc_diagonal(inv_sqrt, cov, active),
     )
 
 
