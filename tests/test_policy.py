@@ -114,6 +114,49 @@ def test_step_compiles_at_most_twice_and_never_after():
     assert compile_count(model.step) == 2
 
 
+@pytest.mark.parametrize("donate", [False, True])
+def test_assisting_step_equals_step_and_hands_the_experts_back(donate):
+    # lad().step without a label runs a program that returns only the window and counters:
+    # the new state must equal policy.step's, and its experts must be the input's own arrays
+    # (neither copied nor re-created, donated or not).
+    model = policy.lad(donate=donate, **SMALL)
+    state = model.init(model.params(jnp.float32))
+    for i in range(12):
+        label = Label(h=np.bool_(i % 2), a=np.ones(2, np.float32))
+        state, _ = model.step(state, _obs(i % 5), label)
+    ref_state, ref_out = jax.jit(lambda s, o: policy.step(model.config, s, o))(state, _obs(7))
+    new, out = model.step(state, _obs(7))
+    jax.tree_util.tree_map(np.testing.assert_array_equal, new, ref_state)
+    jax.tree_util.tree_map(
+        lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7), out, ref_out
+    )
+    assert int(new.n_steps) == int(state.n_steps) + 1
+    kept = [new.when, new.how, new.w_h, new.n_labelled, new.n_help]
+    given = [state.when, state.how, state.w_h, state.n_labelled, state.n_help]
+    for a, b in zip(jax.tree_util.tree_leaves(kept), jax.tree_util.tree_leaves(given), strict=True):
+        assert a is b
+    state, _ = model.step(new, _obs(8), Label(h=np.True_, a=np.ones(2, np.float32)))  # learns on
+    assert int(state.n_labelled) == 13
+
+
+def test_assisting_program_refuses_a_step_that_changes_other_fields(monkeypatch):
+    # The assisting program trusts that only window and counters change without a label; it
+    # checks that while tracing, so a future step that changes more cannot drop the change.
+    from ladjax.policy import model as model_mod
+
+    real = model_mod.step
+
+    def drifting(config, state, obs, label=None):
+        new, out = real(config, state, obs, label)
+        return new._replace(w_h=new.w_h + 1.0), out
+
+    monkeypatch.setattr(model_mod, "step", drifting)
+    model = policy.lad(**SMALL)
+    state = model.init(model.params(jnp.float32))
+    with pytest.raises(RuntimeError, match="other than"):
+        model.step(state, _obs(0))
+
+
 def test_donated_learning_step_updates_the_experts_in_place():
     # A learning step writes one expert per mixture; with donation XLA must not copy the
     # (K_max, capacity + 1, ...) expert arrays to do it (that doubled the step's cost).

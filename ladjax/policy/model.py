@@ -280,15 +280,50 @@ class LADModel(NamedTuple):
     params: Callable
 
 
+class _Pushed(NamedTuple):
+    """The fields of :class:`LADState` an assisting (unlabelled) step changes."""
+
+    window: WindowState
+    n_steps: Int[Array, ""]
+    n_invalid: Int[Array, ""]
+
+
+def _assist(config: LADConfig, state: LADState, obs: Observation) -> tuple[_Pushed, PolicyOutput]:
+    """:func:`step` without a label, returning only the state fields it changes.
+
+    Every other leaf of the new state is the input's own (checked while tracing), so a
+    jitted call need not produce, or copy, the experts: a jitted function pays for each
+    array it returns (about 1 µs each on a CPU, for the 74 of a LAD state) and, without
+    donation, copies every one of them.
+    """
+    new, out = step(config, state, obs)
+    pushed = _Pushed(new.window, new.n_steps, new.n_invalid)
+    rest = new._replace(**{f: getattr(state, f) for f in _Pushed._fields})
+    for a, b in zip(jax.tree_util.tree_leaves(rest), jax.tree_util.tree_leaves(state), strict=True):
+        if a is not b:
+            raise RuntimeError(
+                "internal: an assisting step changed a state field other than "
+                f"{_Pushed._fields}; extend ladjax.policy.model._Pushed"
+            )
+    return pushed, out
+
+
 def lad(config: LADConfig | None = None, *, donate: bool = False, **changes) -> LADModel:
     """A :class:`LADModel` for ``config`` (default Table 1), with fields changed by
     ``changes`` as in :meth:`LADConfig.replace` (``lad(k_max=10, adapt=False)``).
 
+    ``step`` runs one of two jitted programs. With a label it is :func:`step` itself. Without
+    one it writes only the window and two counters and hands the rest of the state back as
+    it came in, so assisting never copies or re-creates the experts, donated or not (at
+    ``K_max = 50``, 0.65 -> 0.52 ms a call on the CPU of the README's benchmarks). Both give
+    the same state and outputs as :func:`step`.
+
     Args:
-        donate: let ``step`` reuse the input state's buffers for the new state (the input
-            state is invalid after the call: always carry on with the returned one). Without
-            it every call copies the whole state (MBs at ``K_max = 50``), which dominates the
-            latency of a live loop; with it a step only writes what changed.
+        donate: let the learning ``step`` reuse the input state's buffers for the new state
+            (the input state is invalid after the call: always carry on with the returned
+            one). Without it every learning call copies the whole state (MBs at
+            ``K_max = 50``), which dominates the latency of a live loop; with it a step only
+            writes what changed.
     """
     config = LADConfig() if config is None else config
     if not isinstance(config, LADConfig):
@@ -300,14 +335,18 @@ def lad(config: LADConfig | None = None, *, donate: bool = False, **changes) -> 
         donate_argnums=(0,) if donate else (),
         compiler_options=compiler_options(),
     )
+    jitted_assist = jax.jit(functools.partial(_assist, config), compiler_options=compiler_options())
 
     @functools.wraps(step)
     def bound_step(state, obs, label=None):
-        # Always pass three arguments: ``step(s, o)`` and ``step(s, o, None)`` share a program.
+        if label is None:
+            pushed, out = jitted_assist(state, obs)
+            return state._replace(**pushed._asdict()), out
         return jitted(state, obs, label)
 
-    bound_step.jitted = jitted
-    bound_step._cache_size = jitted._cache_size
+    bound_step.jitted = jitted  # the learning program
+    bound_step.jitted_assist = jitted_assist
+    bound_step._cache_size = lambda: jitted._cache_size() + jitted_assist._cache_size()
     return LADModel(
         config=config,
         init=functools.partial(init, config),
