@@ -315,8 +315,8 @@ def lad(config: LADConfig | None = None, *, donate: bool = False, **changes) -> 
     ``step`` runs one of two jitted programs. With a label it is :func:`step` itself. Without
     one it writes only the window and two counters and hands the rest of the state back as
     it came in, so assisting never copies or re-creates the experts, donated or not (at
-    ``K_max = 50``, 0.65 -> 0.52 ms a call on the CPU of the README's benchmarks). Both give
-    the same state and outputs as :func:`step`.
+    ``K_max = 50`` on the README's benchmark CPU, 0.64 -> 0.59 ms a call donated and
+    1.1 -> 0.54 ms undonated). Both give the same state and outputs as :func:`step`.
 
     Args:
         donate: let the learning ``step`` reuse the input state's buffers for the new state
