@@ -297,7 +297,7 @@ def _assist(config: LADConfig, state: LADState, obs: Observation) -> tuple[_Push
     donation, copies every one of them.
     """
     new, out = step(config, state, obs)
-    pushed = _Pushed(new.window, new.n_steps, new.n_invalid)
+    pushed = _Pushed(**{f: getattr(new, f) for f in _Pushed._fields})
     rest = new._replace(**{f: getattr(state, f) for f in _Pushed._fields})
     for a, b in zip(jax.tree_util.tree_leaves(rest), jax.tree_util.tree_leaves(state), strict=True):
         if a is not b:

@@ -79,6 +79,11 @@ def _rebuild_replay(config: SOGPConfig, state: SOGPState, params: SOGPParams) ->
     # them one BV at a time (51 sequential kernel rows at the paper's capacity).
     gram = bv_gram(config, state, params)
     fresh = init(config, params._replace(eps=jnp.zeros_like(params.eps)))  # every BV re-enters
+    # A slot replays only if it is active and its window and target are finite (a skipped
+    # sample: zero target, zero kernel vector), decided once for all slots.
+    ok_all = a & jnp.all(jnp.isfinite(state.basis), axis=(1, 2))
+    ok_all = ok_all & jnp.all(jnp.isfinite(state.targets), axis=1)
+    ys = jnp.where(ok_all[:, None], state.targets, 0.0)  # (M, p)
 
     def body(carry, i):
         # ``src[j]``: the slot of ``state`` whose BV sits in replayed slot ``j`` (a BV that
@@ -87,10 +92,9 @@ def _rebuild_replay(config: SOGPConfig, state: SOGPState, params: SOGPParams) ->
         # windows, targets, stamps and ``K_B`` of the replayed slots are gathered through
         # ``src`` afterwards (``post.qc_diag`` stays as it is; it is recomputed at the end).
         post, active, size, src = carry
-        y = state.targets[i]
-        ok = a[i] & jnp.all(jnp.isfinite(state.basis[i])) & jnp.all(jnp.isfinite(y))
+        ok = ok_all[i]
         k = jnp.where(active & ok, gram[src, i], 0.0)
-        step = _assimilate(config, fresh.params, post, active, size, k, jnp.where(ok, y, 0.0), ok)
+        step = _assimilate(config, fresh.params, post, active, size, k, ys[i], ok)
         full, free = step.full, step.free
         post = post._replace(inv_sqrt=step.inv_sqrt, mean=step.mean, cov=step.cov)
         active = active.at[free].set(active[free] | full)
