@@ -5,9 +5,11 @@ Paper settings: d = 19, tau = 10, capacity 50, float32, Table 1 hyper-parameters
 
 - ``latency``: wall-clock time of one jitted ``step`` call (dispatch included) with **every
   expert slot filled** (``K_max`` experts of ``capacity`` BVs in both mixtures), while
-  learning (labels with ``h = 1``, so both mixtures update and their SNGD/rebuild schedules
-  fire every ``opt_interval`` labelled samples) and while assisting (no label); p50/p90/p99/max
-  over ``--calls`` calls. Targets (issue): p50 <= 1 ms and p99 <= 3 ms at K_max = 50,
+  learning with ``h = 1`` in every label (``learn``: the worst case, both mixtures update
+  and their SNGD/rebuild schedules fire every ``opt_interval`` labelled samples), learning
+  with ``h = 1`` on the share of steps a Fig. 3a demonstration has (``learn_demo``, 20.8%:
+  the regressor learns only there, the classifier at every step) and while assisting (no
+  label); p50/p90/p99/max over ``--calls`` calls. Targets (issue): p50 <= 1 ms and p99 <= 3 ms at K_max = 50,
   p50 <= 0.5 ms at K_max = 10.
 - ``replay``: steps/s of ``ladjax.policy.replay`` (prequential, inside ``lax.scan``).
 - ``sweep``: configuration-steps/s of ``ladjax.policy.sweep`` over ``C`` configurations on
@@ -92,22 +94,33 @@ def filled_state(cfg, params):
     return jax.tree_util.tree_map(lambda a: jnp.array(a, copy=True), state), min(wmin, hmin)
 
 
-def _obs_stream(cfg, n, seed=3):
+HELP_FRACTION_FIG3A = 955 / 4601
+"""Share of the steps with ``h = 1`` in the ten Fig. 3a demonstrations of
+``docs/results/fig3a_results.json`` (``demonstrations.help_steps`` over ``steps``)."""
+
+
+def _obs_stream(cfg, n, seed=3, help_fraction=1.0):
+    """``n`` observations near the experts' centres and labels with ``h = 1`` on a random
+    ``help_fraction`` of them (1: every label, so both mixtures learn at every step)."""
     r = np.random.default_rng(seed)
     c = _centres(cfg)
     which = r.integers(0, cfg.k_max, size=n)
     feats = (c[which] + 0.3 * r.normal(size=(n, cfg.dim))).astype(np.float32)
     obs = [Observation(UserState(f[0:2], f[2:4]), EnvironmentState(f[4:19])) for f in feats]
-    labels = [Label(h=np.bool_(True), a=r.normal(0, 0.3, 2).astype(np.float32)) for _ in range(n)]
+    helps = r.random(n) < help_fraction if help_fraction < 1 else np.ones(n, bool)
+    labels = [Label(h=np.bool_(h), a=r.normal(0, 0.3, 2).astype(np.float32)) for h in helps]
     return obs, labels
 
 
-def latency(k_max: int, calls: int, donate: bool = True) -> dict:
+def latency(
+    k_max: int, calls: int, donate: bool = True, help_fraction: float = HELP_FRACTION_FIG3A
+) -> dict:
     cfg = policy.LADConfig(k_max=k_max)
     model = policy.lad(cfg, donate=donate)
     params = model.params(jnp.float32)
     state, min_size = filled_state(cfg, params)
     obs, labels = _obs_stream(cfg, calls + 50)
+    _, demo_labels = _obs_stream(cfg, calls + 50, seed=4, help_fraction=help_fraction)
     # compile both programs
     for i in range(5):
         state, out = model.step(state, obs[i], labels[i])
@@ -118,12 +131,13 @@ def latency(k_max: int, calls: int, donate: bool = True) -> dict:
         "capacity": cfg.capacity,
         "min_expert_size": min_size,
         "donate": donate,
+        "help_fraction_demo": help_fraction,
     }
     gc.collect()
-    for mode in ("learn", "assist"):
+    for mode in ("learn", "learn_demo", "assist"):
         times = []
         for i in range(calls):
-            lab = labels[i] if mode == "learn" else None
+            lab = {"learn": labels, "learn_demo": demo_labels}.get(mode, [None] * calls)[i]
             t0 = time.perf_counter()
             new, out = model.step(state, obs[i], lab)
             jax.block_until_ready(out)
@@ -204,6 +218,12 @@ def main() -> None:
     )
     ap.add_argument("--k-max", type=int, nargs="*", default=[10, 50])
     ap.add_argument("--calls", type=int, default=2000)
+    ap.add_argument(
+        "--help-fraction",
+        type=float,
+        default=HELP_FRACTION_FIG3A,
+        help="share of labels with h = 1 in the learn_demo stream (default: Fig. 3a's)",
+    )
     ap.add_argument("--replay-steps", type=int, default=2000)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--sweep", type=int, nargs="*", default=[], help="configuration counts")
@@ -218,7 +238,9 @@ def main() -> None:
     result = {"machine": machine_info(), "pinned_cpu": args.pin_cpu, "dtype": "float32"}
     if not args.skip_latency:
         result["latency"] = [
-            latency(k, args.calls, donate) for k in args.k_max for donate in (True, False)
+            latency(k, args.calls, donate, args.help_fraction)
+            for k in args.k_max
+            for donate in (True, False)
         ]
     if not args.skip_replay:
         result["replay"] = [
