@@ -1,4 +1,5 @@
-"""A ``lax.cond`` that either runs a step or keeps its operand, for fixed-shape state."""
+"""Run a step on fixed-shape state only where a predicate holds, without copying the state
+where it does not."""
 
 from __future__ import annotations
 
@@ -12,13 +13,34 @@ def cond_or_keep(pred, fn: Callable, operand):
     """``fn(operand)`` (which returns ``(new_operand, aux)``) where ``pred``, else
     ``(operand, aux of zeros)``, as a real branch.
 
-    Under ``vmap`` with an unbatched ``pred`` this stays a branch, where a select of new and
-    old operand would copy the whole operand (every expert, for a mixture) on every call.
-    ``fn`` is traced twice at trace time (once for the shapes of ``aux``), never run twice.
+    Written as a ``lax.while_loop`` of at most one trip rather than a ``lax.cond``. A
+    conditional's result lives in buffers of its own, so the untaken "keep" branch of a
+    ``lax.cond`` copies the whole operand into them (measured: a dozen full copies of the
+    experts' covariances and bases per step of a GPU sweep). A loop updates its carry in
+    place, so keeping the operand costs nothing. Under ``vmap`` with an unbatched ``pred``
+    it stays a branch. With a batched ``pred`` it runs ``fn`` once for the whole batch where
+    any element needs it and selects, which is the work of a batched ``lax.cond`` but with
+    a reduction of the predicate and, on a GPU, a host round trip more: use it for
+    predicates that stay unbatched (shared schedules, shared labels).
+
+    ``fn`` must return an operand of the same structure, shapes and dtypes. Not
+    reverse-mode differentiable (no update of a learner is).
     """
+    aux_shape = jax.eval_shape(fn, operand)[1]
+    aux0 = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), aux_shape)
 
-    def keep(o):
-        aux = jax.eval_shape(fn, o)[1]
-        return o, jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), aux)
+    def body(carry):
+        _, o, _ = carry
+        new, aux = fn(o)
+        return jnp.zeros((), bool), new, aux
 
-    return jax.lax.cond(pred, fn, keep, operand)
+    _, out, aux = jax.lax.while_loop(
+        lambda carry: carry[0], body, (jnp.asarray(pred, bool), operand, aux0)
+    )
+    return out, aux
+
+
+def run_if(pred, fn: Callable, operand):
+    """``fn(operand)`` (same structure, shapes and dtypes) where ``pred``, else ``operand``;
+    in place like :func:`cond_or_keep`."""
+    return cond_or_keep(pred, lambda o: (fn(o), ()), operand)[0]

@@ -30,8 +30,9 @@ def compile_count(jitted) -> int:
     return jitted._cache_size()
 
 
-def count_primitive(closed_jaxpr, name: str) -> int:
-    """How many equations of primitive ``name`` a (closed) jaxpr holds, sub-jaxprs included."""
+def count_primitive(closed_jaxpr, name: str, where=None) -> int:
+    """How many equations of primitive ``name`` a (closed) jaxpr holds, sub-jaxprs included
+    (only those for which ``where(eqn)`` holds, if given)."""
 
     def subs(value):
         if hasattr(value, "eqns"):
@@ -45,13 +46,24 @@ def count_primitive(closed_jaxpr, name: str) -> int:
     def count(jx):
         n = 0
         for e in jx.eqns:
-            n += e.primitive.name == name
+            n += e.primitive.name == name and (where is None or where(e))
             for v in e.params.values():
                 for sub in subs(v):
                     n += count(sub)
         return n
 
     return count(closed_jaxpr.jaxpr if hasattr(closed_jaxpr, "jaxpr") else closed_jaxpr)
+
+
+def count_branches(closed_jaxpr) -> int:
+    """Real branches in a jaxpr: ``cond`` equations plus the one-trip ``while`` loops of
+    ``ladjax._branch`` whose predicate is unbatched. ``vmap`` of a loop with a batched
+    predicate reduces it over the batch (``reduce_or``) in the loop's ``cond_jaxpr``."""
+
+    def unbatched(eqn):
+        return count_primitive(eqn.params["cond_jaxpr"], "reduce_or") == 0
+
+    return count_primitive(closed_jaxpr, "cond") + count_primitive(closed_jaxpr, "while", unbatched)
 
 
 @pytest.fixture

@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import compile_count, count_primitive
+from conftest import compile_count, count_branches
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -335,8 +335,8 @@ def test_vmapped_bv_sum_recompute_follows_the_shared_schedule(rng):
     mix = jax.vmap(lambda s, t: ome.update(s, x0, 0.5, step=t), in_axes=(0, None))
     expert = jax.vmap(lambda s, t: learner.update(s, x0, 0.5, step=t), in_axes=(0, None))
     one = jax.tree_util.tree_map(lambda a: a[:, 0], states.experts)
-    n_mix = count_primitive(jax.make_jaxpr(mix)(states, jnp.int32(0)), "cond")
-    n_expert = count_primitive(jax.make_jaxpr(expert)(one, jnp.int32(0)), "cond")
+    n_mix = count_branches(jax.make_jaxpr(mix)(states, jnp.int32(0)))
+    n_expert = count_branches(jax.make_jaxpr(expert)(one, jnp.int32(0)))
     assert n_mix == n_expert + 1
 
     xs = jnp.asarray(rng.normal(size=(150, 2, 2)) * 2.0)

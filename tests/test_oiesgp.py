@@ -5,7 +5,7 @@ import jax.flatten_util
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import count_primitive
+from conftest import count_branches
 from hypothesis import example, given
 from hypothesis import strategies as st
 from scipy.stats import rankdata
@@ -305,7 +305,8 @@ def test_sites_rebuild_with_unchanged_params_is_exact_even_after_projections(kin
 
 
 def test_vmapped_schedule_is_unbatched():
-    """With an unbatched step counter the SNGD step and the rebuild stay `cond`s under vmap."""
+    """With an unbatched step counter the SNGD step, the rebuild and the re-factorisation
+    stay real branches under vmap."""
     model = sogp.oiesgp_regressor(8, TAU, D)
     base = model.params(dtype=jnp.float32)
     params = jax.vmap(lambda ln: base._replace(log_noise=ln))(jnp.log(jnp.linspace(0.01, 0.1, 8)))
@@ -314,9 +315,9 @@ def test_vmapped_schedule_is_unbatched():
     f = jax.vmap(lambda s, t: model.update(s, x, y, step=t), in_axes=(0, None))
     jaxpr = jax.make_jaxpr(f)(states, jnp.int32(0))
     # deletion (batched size) may become a select; the SNGD step, rebuild, refactor must not
-    assert count_primitive(jaxpr, "cond") >= 3
+    assert count_branches(jaxpr) >= 3
     batched = jax.vmap(lambda s: model.update(s, x, y), in_axes=0)
-    assert count_primitive(jax.make_jaxpr(batched)(states), "cond") < count_primitive(jaxpr, "cond")
+    assert count_branches(jax.make_jaxpr(batched)(states)) < count_branches(jaxpr)
     # and the result equals separate runs
     out, _ = jax.jit(f)(states, jnp.int32(0))
     one, _ = model.update(jax.tree_util.tree_map(lambda a: a[3], states), x, y, step=jnp.int32(0))

@@ -29,6 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float
 
+from ladjax._branch import cond_or_keep
 from ladjax.sogp import predict as _predict
 from ladjax.sogp import state as _state
 from ladjax.sogp.config import DeletionScore, KernelName, SOGPConfig, SOGPParams, make_params
@@ -164,8 +165,7 @@ class OIESGP:
             return out, jnp.where(keep, shift, 0.0)
 
         branch = oinfo.stepped if step_now is None else step_now
-        zero = jnp.zeros((), dtype)
-        gp, shift = jax.lax.cond(branch, do_rebuild, lambda g: (g, zero), gp)
+        gp, shift = cond_or_keep(branch, do_rebuild, gp)
         info = OIESGPInfo(
             gp=ginfo,
             objective=jnp.where(ok, value, jnp.nan),

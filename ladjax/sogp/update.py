@@ -23,6 +23,7 @@ import jax.numpy as jnp
 from jax.scipy.linalg import solve_triangular
 from jaxtyping import Array, Float
 
+from ladjax._branch import run_if
 from ladjax.data.validate import check_array
 from ladjax.kernels import amplitude
 from ladjax.sogp.config import SOGPConfig
@@ -355,11 +356,8 @@ def update(
         # under vmap even when the deletion predicate is batched.
         post, freed = jax.lax.cond(over, remove, keep, post)
         new = _free_slot(grown._replace(**post._asdict()), freed, over)
-        post = jax.lax.cond(
-            refactor_now,
-            lambda p: _refactor_posterior(p, new.gram, new.active),
-            lambda p: p,
-            _posterior(new),
+        post = run_if(
+            refactor_now, lambda p: _refactor_posterior(p, new.gram, new.active), _posterior(new)
         )
         new = new._replace(**post._asdict())
     deleted = jnp.where(over, freed, -1)
