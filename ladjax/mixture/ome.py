@@ -384,8 +384,8 @@ def update(
             :meth:`ladjax.sogp.OIESGP.update`); passed to the updated expert.
         rows: optional ``kernel_rows(state, x)`` computed beforehand (same state, same ``x``).
         learn: optional traced bool; ``False`` leaves the state as it is and skips the
-            expert's update in a real branch (cheaper than a ``lax.cond`` around the whole
-            call, which would copy every expert).
+            whole update (routing bookkeeping, the expert's update and its write-back) in a
+            real branch that keeps the state in place (:func:`ladjax._branch.cond_or_keep`).
     """
     cfg = expert.config
     dtype = state.bv_sum.dtype
@@ -396,19 +396,24 @@ def update(
 
     k_x, d = kernel_rows(config, expert, state, x_safe) if rows is None else rows
     n_active = jnp.sum(state.active.astype(jnp.int32))
+    if learn is not None:
+        learn = jnp.asarray(learn, bool)
+        new_state, info = cond_or_keep(
+            learn, lambda s: update(config, expert, s, x, y, step=step, rows=(k_x, d)), state
+        )
+        # where skipped, the info of zeros reads as "no expert updated"
+        return new_state, info._replace(
+            expert=jnp.where(learn, info.expert, -1),
+            distances=d,
+            n_experts=jnp.where(learn, info.n_experts, n_active),
+        )
     close = jnp.any(state.active & (jnp.exp(-d) >= state.w_gen))
     spawn = ok & (n_active < config.k_max) & ~close
     k = jnp.where(spawn, jnp.argmin(state.active), jnp.argmin(d)).astype(jnp.int32)
     commit = spawn | (n_active > 0)
-    if learn is not None:
-        learn = jnp.asarray(learn, bool)
-        spawn, commit = spawn & learn, commit & learn
 
     old = _take(state.experts, k)
-    if learn is None:
-        new, einfo = expert.update(old, x, y, step)
-    else:
-        new, einfo = cond_or_keep(learn, lambda o: expert.update(o, x, y, step), old)
+    new, einfo = expert.update(old, x, y, step)
     ginfo = expert.gp_info(einfo)
     s = _bv_sum_step(cfg, state.bv_sum[k], expert.gp(old), x_safe, k_x[k], ginfo)
     rebuilt = expert.rebuilt(einfo)
@@ -438,7 +443,7 @@ def update(
         bv_sum=state.bv_sum.at[k].set(jnp.where(commit, s, state.bv_sum[k])),
         route_basis=route_basis,
         w_gen=state.w_gen,
-        n_seen=state.n_seen + (1 if learn is None else learn.astype(jnp.int32)),
+        n_seen=state.n_seen + 1,
     )
     info = MixtureInfo(
         expert=jnp.where(commit, k, -1).astype(jnp.int32),
