@@ -134,10 +134,11 @@ def latency(
         "help_fraction_demo": help_fraction,
     }
     gc.collect()
-    for mode in ("learn", "learn_demo", "assist"):
+    streams = {"learn": labels, "learn_demo": demo_labels, "assist": [None] * calls}
+    for mode, mode_labels in streams.items():
         times = []
         for i in range(calls):
-            lab = {"learn": labels, "learn_demo": demo_labels}.get(mode, [None] * calls)[i]
+            lab = mode_labels[i]
             t0 = time.perf_counter()
             new, out = model.step(state, obs[i], lab)
             jax.block_until_ready(out)

@@ -2,6 +2,8 @@
 float64 and opt into float32 explicitly where users run), hypothesis profiles for CI."""
 
 import os
+import subprocess
+import sys
 
 import jax
 import pytest
@@ -64,6 +66,21 @@ def count_branches(closed_jaxpr) -> int:
         return count_primitive(eqn.params["cond_jaxpr"], "reduce_or") == 0
 
     return count_primitive(closed_jaxpr, "cond") + count_primitive(closed_jaxpr, "while", unbatched)
+
+
+def run_script(script, args, cwd) -> subprocess.CompletedProcess:
+    """Run ``python script *args`` in ``cwd`` (matplotlib headless, 15 min at most) and
+    assert that it exits 0, showing the tail of its output otherwise."""
+    r = subprocess.run(
+        [sys.executable, str(script), *args],
+        capture_output=True,
+        text=True,
+        timeout=900,
+        env={**os.environ, "MPLBACKEND": "Agg"},
+        cwd=cwd,
+    )
+    assert r.returncode == 0, f"{script} failed:\n{r.stdout[-2000:]}\n{r.stderr[-4000:]}"
+    return r
 
 
 @pytest.fixture

@@ -1,20 +1,18 @@
 """Every benchmark under ``bench/`` runs with tiny settings and writes its JSON.
 
-The README's figures come from these scripts, so they must keep running. Nothing here looks
-at a timing (tests never assert wall-clock times): only that the script finishes and that
-its JSON records the machine and the figures it is for. Marked ``slow`` (about three minutes
+The README's figures come from these scripts, so they must keep running. These tests check
+only that each script finishes and that its JSON records the machine and the sections it
+is for; the figures themselves are never compared. Marked ``slow`` (about three minutes
 on a 2-core CPU): ``python3 -m pytest -m slow``.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from conftest import run_script
 
 BENCH = Path(__file__).resolve().parent.parent / "bench"
 
@@ -80,17 +78,7 @@ def test_every_benchmark_has_a_smoke_run():
 @pytest.mark.parametrize("script", sorted(SMALL))
 def test_benchmark_runs_and_writes_json(script, tmp_path):
     args, out, keys = SMALL[script]
-    args = [a.format(tmp=tmp_path) for a in args]
-    env = {**os.environ, "MPLBACKEND": "Agg"}
-    r = subprocess.run(
-        [sys.executable, str(BENCH / script), *args],
-        capture_output=True,
-        text=True,
-        timeout=900,
-        env=env,
-        cwd=tmp_path,
-    )
-    assert r.returncode == 0, f"{script} failed:\n{r.stdout[-2000:]}\n{r.stderr[-4000:]}"
+    run_script(BENCH / script, [a.format(tmp=tmp_path) for a in args], tmp_path)
     files = [tmp_path / out] if out else sorted(tmp_path.glob("*.json"))
     assert files and all(f.is_file() for f in files), f"{script} wrote no JSON: {files}"
     for f in files:

@@ -6,12 +6,10 @@ on a 2-core CPU, so they are marked ``slow``: ``python3 -m pytest -m slow``.
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from conftest import run_script
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
@@ -37,14 +35,4 @@ def test_every_example_has_a_smoke_run():
 @pytest.mark.slow
 @pytest.mark.parametrize("script", sorted(SMALL))
 def test_example_runs(script, tmp_path):
-    args = [a.format(tmp=tmp_path) for a in SMALL[script]]
-    env = {**os.environ, "MPLBACKEND": "Agg"}
-    r = subprocess.run(
-        [sys.executable, str(EXAMPLES / script), *args],
-        capture_output=True,
-        text=True,
-        timeout=900,
-        env=env,
-        cwd=tmp_path,
-    )
-    assert r.returncode == 0, f"{script} failed:\n{r.stdout[-2000:]}\n{r.stderr[-4000:]}"
+    run_script(EXAMPLES / script, [a.format(tmp=tmp_path) for a in SMALL[script]], tmp_path)
