@@ -24,6 +24,14 @@ def _source() -> dict:
 
     info = {"path": os.path.dirname(os.path.abspath(ladjax.__file__))}
     try:
+        top = subprocess.run(
+            ["git", "-C", _ROOT, "rev-parse", "--show-toplevel"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
+        if top.returncode != 0 or os.path.realpath(top.stdout.strip()) != os.path.realpath(_ROOT):
+            return info  # not a checkout of its own (a copy inside another repository)
         commit = subprocess.run(
             ["git", "-C", _ROOT, "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10
         )
