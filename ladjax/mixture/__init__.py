@@ -18,13 +18,16 @@ from ladjax.mixture.ome import (
     default_route_copy,
     mixture,
 )
+from ladjax.mixture.stacked import Stacked, unstacked
 
 __all__ = [
     "MixtureConfig",
     "MixtureInfo",
     "MixtureState",
     "OnlineMixture",
+    "Stacked",
     "bv_sum",
     "default_route_copy",
     "mixture",
+    "unstacked",
 ]

@@ -1,7 +1,9 @@
 """Online mixture of sparse-GP experts routed by online kernel k-means (paper §4.2, DESIGN §3.4).
 
 The experts are **one stacked pytree** with a leading ``K_max`` axis (the expert's ``init``
-``vmap``ped over ``K_max``), an ``active`` mask and per-expert ``usage`` counts. No Python loop
+``vmap``ped over ``K_max``), stored one buffer per dtype (:class:`~ladjax.mixture.Stacked`,
+which reads like the pytree: ``state.experts.gp.basis`` is ``(K, M, tau, d)``), an ``active``
+mask and per-expert ``usage`` counts. No Python loop
 runs over experts and no shape depends on data: routing is a masked argmin over ``K_max``
 distances, and an update gathers one expert, updates it and scatters it back.
 
@@ -42,6 +44,7 @@ from jaxtyping import Array, Bool, Float, Int
 from ladjax._branch import cond_or_keep
 from ladjax._compat import is_tracer
 from ladjax.kernels import amplitude
+from ladjax.mixture.stacked import Stacked
 from ladjax.sogp.config import SOGPConfig
 from ladjax.sogp.learner import SparseOnlineGP
 from ladjax.sogp.oiesgp import OIESGP
@@ -153,7 +156,9 @@ class MixtureState(NamedTuple):
 
     Attributes:
         experts: the expert states stacked on a leading ``K`` axis (``SOGPState`` or
-            ``OIESGPState``). Inactive slots hold untouched initial states.
+            ``OIESGPState``), stored as a :class:`~ladjax.mixture.Stacked` (one buffer per
+            dtype; attribute access reads like the stacked pytree). Inactive slots hold
+            untouched initial states.
         active: ``(K,)`` bool, experts in use (slots fill in order and are never freed).
         usage: ``(K,)`` int32, samples routed to each expert (the seed included).
         bv_sum: ``(K,)`` ``S_k = sum_ij kappa(b_i, b_j)`` over each expert's active BVs with
@@ -255,11 +260,20 @@ def _bv_sum_step(
 # ---------------------------------------------------------------------------------------------
 # The learner.
 # ---------------------------------------------------------------------------------------------
+def _view(experts):
+    """The experts as a pytree with ``K`` leading each leaf (a :class:`Stacked`'s view)."""
+    return experts.tree if isinstance(experts, Stacked) else experts
+
+
 def _take(tree, k):
+    if isinstance(tree, Stacked):
+        return tree.take(k)
     return jax.tree_util.tree_map(lambda a: a[k], tree)
 
 
 def _put(tree, k, sub, do):
+    if isinstance(tree, Stacked):
+        return tree.put(k, sub, do)
     return jax.tree_util.tree_map(lambda a, b: a.at[k].set(jnp.where(do, b, a[k])), tree, sub)
 
 
@@ -275,9 +289,15 @@ def _route_copy(expert: _Expert, experts, keep: bool):
 
 
 def sync_routing(expert: _Expert, state: MixtureState) -> MixtureState:
-    """``state`` with ``route_basis`` re-derived from the experts' bases (after a hand edit);
-    a state without a routing copy is returned as it is."""
-    return state._replace(route_basis=_route_copy(expert, state.experts, _has_copy(state)))
+    """``state`` after a hand edit of its experts: ``route_basis`` re-derived from the experts'
+    bases (a state without a routing copy keeps its empty one), and experts given as a plain
+    stacked pytree (leaves ``(..., K, ...)``) packed into a :class:`Stacked`."""
+    experts = state.experts
+    if not isinstance(experts, Stacked):
+        experts = Stacked.pack(experts, lead=state.active.ndim)
+    return state._replace(
+        experts=experts, route_basis=_route_copy(expert, experts.tree, _has_copy(state))
+    )
 
 
 def init(
@@ -298,7 +318,7 @@ def init(
                 f"w_gen: expected a scalar in (0, 1] (exp(-d) threshold), got {w_gen!r}"
             )
     one = expert.init(params)
-    experts = jax.vmap(lambda _: one)(jnp.arange(config.k_max))
+    experts = Stacked.pack(jax.vmap(lambda _: one)(jnp.arange(config.k_max)))
     dtype = expert.gp(one).mean.dtype
     k = config.k_max
     return MixtureState(
@@ -306,7 +326,7 @@ def init(
         active=jnp.zeros((k,), bool),
         usage=jnp.zeros((k,), jnp.int32),
         bv_sum=jnp.zeros((k,), dtype),
-        route_basis=_route_copy(expert, experts, config.route_copy),
+        route_basis=_route_copy(expert, experts.tree, config.route_copy),
         w_gen=jnp.asarray(w_gen, dtype),
         n_seen=jnp.zeros((), jnp.int32),
     )
@@ -315,7 +335,7 @@ def init(
 def _kernel_rows(expert: _Expert, state: MixtureState, x) -> Float[Array, "K M"]:
     """``kappa_k(b_j, x)`` for every expert ``k`` and slot ``j`` (0 on inactive slots)."""
     cfg = expert.config
-    gp = expert.gp(state.experts)
+    gp = expert.gp(_view(state.experts))
 
     def feature_minor_rows(kp, basis, x):  # basis (M, tau, d), the experts' own layout
         return cfg.kernel_fn(kp, basis, x[None])
@@ -332,7 +352,7 @@ def _kernel_rows(expert: _Expert, state: MixtureState, x) -> Float[Array, "K M"]
 
 
 def _distances(expert: _Expert, state: MixtureState, k_x) -> Float[Array, " K"]:
-    gp = expert.gp(state.experts)
+    gp = expert.gp(_view(state.experts))
     m = jnp.maximum(gp.size, 1).astype(k_x.dtype)
     d = 1.0 - 2.0 * jnp.sum(k_x, axis=1) / m + state.bv_sum / (m * m)
     return jnp.where(state.active & (gp.size > 0), d, jnp.inf)
@@ -470,7 +490,7 @@ def predict(
     k = jnp.argmin(d).astype(jnp.int32)
     if config.combine == "wta":
         return expert.predict(_take(state.experts, k), x)
-    preds = jax.vmap(expert.predict, in_axes=(0, None))(state.experts, x)
+    preds = jax.vmap(expert.predict, in_axes=(0, None))(_view(state.experts), x)
     any_active = jnp.any(state.active)
     w = jnp.where(state.active | ~any_active, 1.0 / preds.var, 0.0)
     w = jnp.where(any_active, w, w * (jnp.arange(w.shape[0]) == 0))  # prior: expert 0
@@ -508,7 +528,7 @@ class OnlineMixture(NamedTuple):
 
 
 def _bv_sums(expert: _Expert, state: MixtureState) -> Float[Array, " K"]:
-    s = jax.vmap(functools.partial(bv_sum, expert.config))(expert.gp(state.experts))
+    s = jax.vmap(functools.partial(bv_sum, expert.config))(expert.gp(_view(state.experts)))
     return jnp.where(state.active, s, 0.0)
 
 

@@ -20,6 +20,7 @@ import numpy as np
 
 from ladjax import __version__
 from ladjax.data.npzfile import read_npz, write_npz
+from ladjax.mixture import unstacked
 from ladjax.policy.config import ExpertDefaults, LADConfig
 from ladjax.policy.experts import mixtures
 from ladjax.policy.model import LADState, init
@@ -49,7 +50,7 @@ def _derived(path) -> bool:
 
 
 def _leaves(state: LADState) -> dict[str, np.ndarray]:
-    flat, _ = jax.tree_util.tree_flatten_with_path(state)
+    flat, _ = jax.tree_util.tree_flatten_with_path(unstacked(state))
     return {
         jax.tree_util.keystr(path): np.asarray(leaf) for path, leaf in flat if not _derived(path)
     }
@@ -99,7 +100,8 @@ def load_model(path: str | os.PathLike) -> tuple[LADConfig, LADState]:
         config = config_from_dict(header["config"])
     except (KeyError, TypeError, ValueError) as err:
         raise ValueError(f"{path}: the model's config cannot be read: {err}") from err
-    template = init(config, config.params(np.dtype(header["dtype"])))
+    # Files name the experts' arrays leaf by leaf (the unpacked view), whatever the storage.
+    template = unstacked(init(config, config.params(np.dtype(header["dtype"]))))
     flat, treedef = jax.tree_util.tree_flatten_with_path(template)
     leaves = []
     for key_path, ref in flat:

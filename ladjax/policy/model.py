@@ -211,9 +211,11 @@ def step(
         # Nor is a sample on which a mixture's own prediction came out non-finite. Making the
         # targets depend on the predictions also orders every read of the experts before
         # their in-place update: without it XLA copies both mixtures' bases and covariances
-        # (about 12 MB at K_max = 50) on every learning step.
+        # (about 12 MB at K_max = 50) on every learning step. Every output read from the
+        # experts counts, the regressor's noise included: one left out costs a copy of the
+        # whole float32 buffer of the regressor's experts (``ladjax.mixture.Stacked``).
         y = jnp.where(jnp.isfinite(out.help_score), y, jnp.nan)
-        how_ok = jnp.isfinite(out.action_var) & jnp.all(jnp.isfinite(out.action))
+        how_ok = jnp.isfinite(out.action_var + out.action_noise) & jnp.all(jnp.isfinite(out.action))
         a = jnp.where(how_ok, a, jnp.nan)
         when_state, _ = when.update(state.when, x, y, step=state.n_labelled, rows=rows[0])
         learn_how = h & win.valid
@@ -293,7 +295,7 @@ def _assist(config: LADConfig, state: LADState, obs: Observation) -> tuple[_Push
 
     Every other leaf of the new state is the input's own (checked while tracing), so a
     jitted call need not produce, or copy, the experts: a jitted function pays for each
-    array it returns (about 1 µs each on a CPU, for the 74 of a LAD state) and, without
+    array it returns (about 1 µs each on a CPU, for the 26 of a LAD state) and, without
     donation, copies every one of them.
     """
     new, out = step(config, state, obs)
