@@ -142,7 +142,9 @@ class Stacked:
         return Stacked(tuple(buffers), self.layout)
 
     def __getattr__(self, name: str):
-        if name.startswith("__"):  # copy/pickle protocol probes: not the view's
+        # Private names and protocol probes (copy, pickle) are never the view's fields; this
+        # also keeps an object made without ``__init__`` from recursing on ``_tree``.
+        if name.startswith("_"):
             raise AttributeError(name)
         return getattr(self.tree, name)
 
