@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from ladjax import policy
+from ladjax.data import EnvironmentState, Label, Observation, UserState
 from ladjax.mixture import Stacked, unstacked
 from ladjax.sogp.state import SOGPState
 
@@ -65,11 +66,9 @@ def test_vmap_and_tree_map_see_the_buffers():
     s = Stacked.pack(t)
     rev = jax.tree_util.tree_map(lambda a: a[::-1], s)  # reverses the experts
     np.testing.assert_array_equal(rev.tree["a"], t["a"][::-1])
-    sums = jax.vmap(lambda e: e.take(0)["a"].sum())(
-        jax.tree_util.tree_map(
-            lambda a: jnp.stack([a, 2 * a]) if a.dtype != bool else jnp.stack([a, a]), s
-        )
-    )
+    # two copies of the stack on a new leading axis, the second with its numbers doubled
+    batched = jax.tree_util.tree_map(lambda a: jnp.stack([a, a if a.dtype == bool else 2 * a]), s)
+    sums = jax.vmap(lambda e: e.take(0)["a"].sum())(batched)
     np.testing.assert_allclose(sums, [t["a"][0].sum(), 2 * t["a"][0].sum()], rtol=1e-6)
 
 
@@ -94,6 +93,11 @@ def test_unstacked_names_every_expert_leaf():
     assert len(jax.tree_util.tree_leaves(state)) < len(names)
 
 
+def _obs(cfg):
+    f = np.linspace(0.1, 1.0, cfg.dim).astype(np.float32)
+    return Observation(UserState(f[0:2], f[2:4]), EnvironmentState(f[4:]))
+
+
 def test_learning_step_copies_no_expert_buffer():
     """Every read of the experts is ordered before their in-place update, so the learning
     program copies no whole packed buffer. XLA did (1.5 MB a step at K_max = 10) while one
@@ -103,8 +107,8 @@ def test_learning_step_copies_no_expert_buffer():
     cfg = policy.LADConfig(k_max=10)
     model = policy.lad(cfg, donate=True)
     state = model.init()
-    obs = policy_obs(cfg)
-    label = __import__("ladjax").data.Label(h=np.bool_(True), a=np.zeros(2, np.float32))
+    obs = _obs(cfg)
+    label = Label(h=np.bool_(True), a=np.zeros(2, np.float32))
     hlo = model.step.jitted.lower(state, obs, label).compile().as_text()
     buffers = {tuple(np.shape(b)) for m in (state.when, state.how) for b in m.experts.buffers}
     copied = {
@@ -112,10 +116,3 @@ def test_learning_step_copies_no_expert_buffer():
         for dims in re.findall(r"= \w+\[([\d,]*)\][^ ]* copy\(", hlo)
     }
     assert not (buffers & copied), f"the learning step copies expert buffers {buffers & copied}"
-
-
-def policy_obs(cfg):
-    from ladjax.data import EnvironmentState, Observation, UserState
-
-    f = np.linspace(0.1, 1.0, cfg.dim).astype(np.float32)
-    return Observation(UserState(f[0:2], f[2:4]), EnvironmentState(f[4:]))
