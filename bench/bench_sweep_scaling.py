@@ -17,7 +17,9 @@ median of ``--repeats`` timed calls after a compile call.
 ``--route-copy on|off`` forces ``LADConfig.route_copy`` (default ``auto``: the slot-last routing
 copy of the bases on a CPU only; off routes from the experts' own bases, the layout question of
 ``bench/bench_routing.py``); run both on the same machine to compare. The JSON records the
-choice that was made (``route_copy``).
+choice that was made (``route_copy``). ``--pack-experts auto|on|off`` does the same for
+``LADConfig.pack_experts`` (``auto``: packed on a CPU only); the JSON records
+``pack_experts``.
 
 To try it on one machine without GPUs, force host devices (the figures then only show that
 the code runs; the forced devices share the same cores)::
@@ -88,13 +90,23 @@ def main() -> None:
         default="auto",
         help="LADConfig.route_copy: auto (None: the copy on a CPU only), on (True), off (False)",
     )
+    ap.add_argument(
+        "--pack-experts",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="LADConfig.pack_experts: auto (None: packed on a CPU only), on (True), off (False)",
+    )
     ap.add_argument("--out", default="bench/results/sweep_scaling.json")
     args = ap.parse_args()
 
     all_dev = jax.devices()
     counts = args.devices or [n for n in (1, 2, 4, 8, 16) if n <= len(all_dev)]
-    route_copy = {"auto": None, "on": True, "off": False}[args.route_copy]
-    cfg = policy.LADConfig(k_max=args.k_max, route_copy=route_copy)
+    choice = {"auto": None, "on": True, "off": False}
+    cfg = policy.LADConfig(
+        k_max=args.k_max,
+        route_copy=choice[args.route_copy],
+        pack_experts=choice[args.pack_experts],
+    )
     train, test = _demos(args.demos, args.steps)
     weak, strong = [], []
     for n in counts:
@@ -119,6 +131,7 @@ def main() -> None:
             "machine": machine_info(),
             "settings": vars(args),
             "route_copy": mixtures(cfg)[0].config.route_copy,
+            "pack_experts": mixtures(cfg)[0].config.pack_experts,
             "weak": weak,
             "strong": strong,
             "target_weak_efficiency": 0.85,

@@ -10,6 +10,7 @@ import pytest
 from ladjax import policy
 from ladjax.data import EnvironmentState, Label, Observation, UserState
 from ladjax.mixture import Stacked, unstacked
+from ladjax.policy.experts import mixtures
 from ladjax.sogp.state import SOGPState
 
 
@@ -116,3 +117,74 @@ def test_learning_step_copies_no_expert_buffer():
         for dims in re.findall(r"= \w+\[([\d,]*)\][^ ]* copy\(", hlo)
     }
     assert not (buffers & copied), f"the learning step copies expert buffers {buffers & copied}"
+
+
+def test_leaves_and_rows_are_aligned():
+    s = Stacked.pack(_tree())
+    for f in s.layout.leaves:
+        item = np.dtype(s.layout.dtypes[f.buffer]).itemsize
+        assert (f.offset * item) % 128 == 0
+    for b in s.buffers:
+        assert (b.shape[-1] * b.dtype.itemsize) % 128 == 0
+    np.testing.assert_array_equal(s.tree["a"], _tree()["a"])  # padding read as nothing
+
+
+def _stream(cfg, n, seed=0):
+    r = np.random.default_rng(seed)
+    obs = [
+        Observation(UserState(f[0:2], f[2:4]), EnvironmentState(f[4:]))
+        for f in r.normal(size=(n, cfg.dim)).astype(np.float32)
+    ]
+    helps, actions = r.random(n) < 0.5, r.normal(size=(n, 2)).astype(np.float32)
+    return obs, [Label(h=np.bool_(h), a=a) for h, a in zip(helps, actions, strict=True)]
+
+
+def test_plain_and_packed_storage_agree(tmp_path):
+    """``pack_experts`` changes how the experts are stored, not what the model computes:
+    the same stream gives bit-identical states and outputs, and each saves and loads."""
+    cfgs = [policy.LADConfig(k_max=3, capacity=6, pack_experts=p) for p in (True, False)]
+    obs, labels = _stream(cfgs[0], 60)
+    results = []
+    for cfg in cfgs:
+        model = policy.lad(cfg)
+        state = model.init()
+        outs = []
+        for i, (o, lab) in enumerate(zip(obs, labels, strict=True)):
+            state, out = model.step(state, o, lab if i < 45 else None)
+            outs.append(out)
+        assert isinstance(state.when.experts, Stacked) is cfg.pack_experts
+        path = tmp_path / f"model_{cfg.pack_experts}.npz"
+        policy.save_model(path, cfg, state)
+        _, loaded = policy.load_model(path)
+        assert isinstance(loaded.when.experts, Stacked) is cfg.pack_experts
+        for a, b in zip(
+            jax.tree_util.tree_leaves(unstacked(state)),
+            jax.tree_util.tree_leaves(unstacked(loaded)),
+            strict=True,
+        ):
+            np.testing.assert_array_equal(a, b)
+        results.append((unstacked(state), outs))
+    (s1, o1), (s2, o2) = results
+    for a, b in zip(jax.tree_util.tree_leaves(s1), jax.tree_util.tree_leaves(s2), strict=True):
+        np.testing.assert_array_equal(a, b)
+    for a, b in zip(jax.tree_util.tree_leaves(o1), jax.tree_util.tree_leaves(o2), strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert int(policy.count_experts(state)[0]) >= 1
+
+
+def test_sync_routing_stores_experts_as_the_config_says():
+    packed = policy.LADConfig(k_max=3, capacity=5, adapt=False)
+    plain = packed.replace(pack_experts=False)
+    (when_p, _), (when_q, _) = mixtures(packed), mixtures(plain)
+    s = policy.init(packed).when
+    assert isinstance(s.experts, Stacked)
+    q = when_q.sync_routing(s)  # a packed state handed to a plain-storage mixture
+    assert not isinstance(q.experts, Stacked)
+    back = when_p.sync_routing(q)
+    assert isinstance(back.experts, Stacked)
+    for a, b in zip(
+        jax.tree_util.tree_leaves(unstacked(s)),
+        jax.tree_util.tree_leaves(unstacked(back)),
+        strict=True,
+    ):
+        np.testing.assert_array_equal(a, b)

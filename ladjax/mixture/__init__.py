@@ -15,6 +15,7 @@ from ladjax.mixture.ome import (
     MixtureState,
     OnlineMixture,
     bv_sum,
+    default_pack_experts,
     default_route_copy,
     mixture,
 )
@@ -27,6 +28,7 @@ __all__ = [
     "OnlineMixture",
     "Stacked",
     "bv_sum",
+    "default_pack_experts",
     "default_route_copy",
     "mixture",
     "unstacked",

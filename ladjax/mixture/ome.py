@@ -1,9 +1,10 @@
 """Online mixture of sparse-GP experts routed by online kernel k-means (paper §4.2, DESIGN §3.4).
 
 The experts are **one stacked pytree** with a leading ``K_max`` axis (the expert's ``init``
-``vmap``ped over ``K_max``), stored one buffer per dtype (:class:`~ladjax.mixture.Stacked`,
-which reads like the pytree: ``state.experts.gp.basis`` is ``(K, M, tau, d)``), an ``active``
-mask and per-expert ``usage`` counts. No Python loop
+``vmap``ped over ``K_max``), on a CPU stored one buffer per dtype
+(:class:`~ladjax.mixture.Stacked`, which reads like the pytree: ``state.experts.gp.basis`` is
+``(K, M, tau, d)``; ``MixtureConfig.pack_experts``), an ``active`` mask and per-expert
+``usage`` counts. No Python loop
 runs over experts and no shape depends on data: routing is a masked argmin over ``K_max``
 distances, and an update gathers one expert, updates it and scatters it back.
 
@@ -119,6 +120,12 @@ def default_route_copy() -> bool:
     return jax.default_backend() == "cpu"
 
 
+def default_pack_experts() -> bool:
+    """Whether a mixture stores its experts packed (:class:`Stacked`) when not told: where
+    JAX's default backend is a CPU (see :class:`MixtureConfig`)."""
+    return jax.default_backend() == "cpu"
+
+
 @dataclasses.dataclass(frozen=True)
 class MixtureConfig:
     """Static configuration of the mixture (hashable).
@@ -135,11 +142,22 @@ class MixtureConfig:
             without the copy's upkeep (a transpose and a scatter per update) a whole LAD
             sweep ran 18% faster (H200, ``bench/bench_sweep_scaling.py``). Only speed
             depends on it: results agree up to the order of a sum.
+        pack_experts: store the experts as a :class:`~ladjax.mixture.Stacked`, one buffer
+            per dtype, instead of one stacked array per leaf. Default: on where JAX's
+            default backend is a CPU (:func:`default_pack_experts`). On a CPU a LAD step
+            then passes 26 arrays instead of 74 and reads or writes an expert with one
+            slice per dtype (K_max = 10 learning 0.88 -> 0.78 ms). On a GPU the per-leaf
+            layout measured faster (a LAD sweep on an H200, K_max = 10, 4,096 configurations:
+            0.79 against 0.71 million configuration-steps/s, ``bench/bench_sweep_scaling.py``):
+            there the whole-row gather and scatter and the copies sliced out of the row cost
+            more than the per-leaf kernels they replace. Only speed and
+            the number of state arrays depend on it: results are bit-identical.
     """
 
     k_max: int
     combine: Combine = "wta"
     route_copy: bool = dataclasses.field(default_factory=default_route_copy)
+    pack_experts: bool = dataclasses.field(default_factory=default_pack_experts)
 
     def __post_init__(self):
         k = self.k_max
@@ -149,6 +167,8 @@ class MixtureConfig:
             raise ValueError(f"combine: expected 'wta' or 'precision', got {self.combine!r}")
         if not isinstance(self.route_copy, bool):
             raise ValueError(f"route_copy: expected a bool, got {self.route_copy!r}")
+        if not isinstance(self.pack_experts, bool):
+            raise ValueError(f"pack_experts: expected a bool, got {self.pack_experts!r}")
 
 
 class MixtureState(NamedTuple):
@@ -156,8 +176,9 @@ class MixtureState(NamedTuple):
 
     Attributes:
         experts: the expert states stacked on a leading ``K`` axis (``SOGPState`` or
-            ``OIESGPState``), stored as a :class:`~ladjax.mixture.Stacked` (one buffer per
-            dtype; attribute access reads like the stacked pytree). Inactive slots hold
+            ``OIESGPState``): a plain stacked pytree, or with
+            ``MixtureConfig.pack_experts`` a :class:`~ladjax.mixture.Stacked` (one buffer
+            per dtype; attribute access reads like the stacked pytree). Inactive slots hold
             untouched initial states.
         active: ``(K,)`` bool, experts in use (slots fill in order and are never freed).
         usage: ``(K,)`` int32, samples routed to each expert (the seed included).
@@ -288,15 +309,21 @@ def _route_copy(expert: _Expert, experts, keep: bool):
     return jnp.zeros((*basis.shape[:-3], *basis.shape[-2:], 0), basis.dtype)
 
 
-def sync_routing(expert: _Expert, state: MixtureState) -> MixtureState:
+def _stored(config: MixtureConfig, experts, lead: int):
+    """``experts`` (a plain stacked pytree or a :class:`Stacked`) in the config's storage."""
+    if config.pack_experts:
+        return experts if isinstance(experts, Stacked) else Stacked.pack(experts, lead=lead)
+    return _view(experts)
+
+
+def sync_routing(config: MixtureConfig, expert: _Expert, state: MixtureState) -> MixtureState:
     """``state`` after a hand edit of its experts: ``route_basis`` re-derived from the experts'
-    bases (a state without a routing copy keeps its empty one), and experts given as a plain
-    stacked pytree (leaves ``(..., K, ...)``) packed into a :class:`Stacked`."""
-    experts = state.experts
-    if not isinstance(experts, Stacked):
-        experts = Stacked.pack(experts, lead=state.active.ndim)
+    bases (a state without a routing copy keeps its empty one), and the experts, given as a
+    plain stacked pytree (leaves ``(..., K, ...)``) or a :class:`Stacked`, stored as
+    ``config.pack_experts`` says."""
+    experts = _stored(config, state.experts, state.active.ndim)
     return state._replace(
-        experts=experts, route_basis=_route_copy(expert, experts.tree, _has_copy(state))
+        experts=experts, route_basis=_route_copy(expert, _view(experts), _has_copy(state))
     )
 
 
@@ -318,7 +345,7 @@ def init(
                 f"w_gen: expected a scalar in (0, 1] (exp(-d) threshold), got {w_gen!r}"
             )
     one = expert.init(params)
-    experts = Stacked.pack(jax.vmap(lambda _: one)(jnp.arange(config.k_max)))
+    experts = _stored(config, jax.vmap(lambda _: one)(jnp.arange(config.k_max)), 1)
     dtype = expert.gp(one).mean.dtype
     k = config.k_max
     return MixtureState(
@@ -326,7 +353,7 @@ def init(
         active=jnp.zeros((k,), bool),
         usage=jnp.zeros((k,), jnp.int32),
         bv_sum=jnp.zeros((k,), dtype),
-        route_basis=_route_copy(expert, experts.tree, config.route_copy),
+        route_basis=_route_copy(expert, _view(experts), config.route_copy),
         w_gen=jnp.asarray(w_gen, dtype),
         n_seen=jnp.zeros((), jnp.int32),
     )
@@ -538,6 +565,7 @@ def mixture(
     *,
     combine: Combine = "wta",
     route_copy: bool | None = None,
+    pack_experts: bool | None = None,
 ) -> OnlineMixture:
     """An online mixture of ``k_max`` experts of type ``learner``.
 
@@ -548,6 +576,8 @@ def mixture(
         combine: prediction rule, ``"wta"`` (eq. 8) or ``"precision"``.
         route_copy: keep a slot-last routing copy of the bases (see :class:`MixtureConfig`);
             ``None``: :func:`default_route_copy`, on where the default backend is a CPU.
+        pack_experts: store the experts one buffer per dtype (see :class:`MixtureConfig`);
+            ``None``: :func:`default_pack_experts`, on where the default backend is a CPU.
 
     Example::
 
@@ -559,7 +589,9 @@ def mixture(
     """
     if route_copy is None:
         route_copy = default_route_copy()
-    config = MixtureConfig(k_max, combine, route_copy)
+    if pack_experts is None:
+        pack_experts = default_pack_experts()
+    config = MixtureConfig(k_max, combine, route_copy, pack_experts)
     expert = _adapt(learner)
     return OnlineMixture(
         config=config,
@@ -571,5 +603,5 @@ def mixture(
         kernel_rows=functools.partial(kernel_rows, config, expert),
         params=learner.params,
         bv_sums=functools.partial(_bv_sums, expert),
-        sync_routing=functools.partial(sync_routing, expert),
+        sync_routing=functools.partial(sync_routing, config, expert),
     )

@@ -38,6 +38,16 @@ class _Layout(NamedTuple):
     treedef: Any
     dtypes: tuple[str, ...]  # one per buffer
     leaves: tuple[_Leaf, ...]
+    widths: tuple[int, ...]  # each buffer's row length (padding included)
+
+
+ALIGN_BYTES = 128
+"""Every leaf starts, and every row ends, on a multiple of this many bytes of its buffer."""
+
+
+def _aligned(n: int, dtype: str) -> int:
+    step = max(1, ALIGN_BYTES // np.dtype(dtype).itemsize)
+    return -(-n // step) * step
 
 
 def _layout(leaves, treedef, lead: int) -> _Layout:
@@ -53,8 +63,8 @@ def _layout(leaves, treedef, lead: int) -> _Layout:
         shape = tuple(int(n) for n in a.shape[lead:])
         size = math.prod(shape)
         out.append(_Leaf(b, offsets[b], size, shape))
-        offsets[b] += size
-    return _Layout(treedef, tuple(dtypes), tuple(out))
+        offsets[b] = _aligned(offsets[b] + size, name)
+    return _Layout(treedef, tuple(dtypes), tuple(out), tuple(offsets))
 
 
 @jax.tree_util.register_pytree_with_keys_class
@@ -183,8 +193,18 @@ def _check_leaves(layout: _Layout, leaves, batch) -> None:
 def _concat(layout: _Layout, leaves, batch) -> tuple[Array, ...]:
     _check_leaves(layout, leaves, batch)
     parts: list[list[Array]] = [[] for _ in layout.dtypes]
+    ends = [0] * len(layout.dtypes)
+
+    def pad(b, upto):
+        if upto > ends[b]:
+            parts[b].append(jnp.zeros((*batch, upto - ends[b]), layout.dtypes[b]))
+
     for f, a in zip(layout.leaves, leaves, strict=True):
+        pad(f.buffer, f.offset)
         parts[f.buffer].append(a.reshape(*batch, f.size))
+        ends[f.buffer] = f.offset + f.size
+    for b, width in enumerate(layout.widths):
+        pad(b, width)
     return tuple(p[0] if len(p) == 1 else jnp.concatenate(p, axis=-1) for p in parts)
 
 

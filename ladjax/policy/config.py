@@ -101,6 +101,11 @@ class LADConfig:
             ``None`` (default): decided where the model is built, on where JAX's default
             backend is a CPU (:func:`ladjax.mixture.default_route_copy`). Speed only: the
             results agree up to the order of a sum.
+        pack_experts: the mixtures store their experts one buffer per dtype
+            (:class:`ladjax.mixture.Stacked`): faster on a CPU, slower on a GPU (see
+            :class:`ladjax.mixture.MixtureConfig`). ``None`` (default): on where JAX's default
+            backend is a CPU (:func:`ladjax.mixture.default_pack_experts`). Speed only: the
+            results are bit-identical.
         rate_hz: the learner's sample rate [Hz] (10 in the paper; faster loops decimate).
         assist_max_var: optional confidence gate (not in the paper; default off): assist only
             where the How-to-Help latent variance ``V[f(x)]`` is below this fraction of the
@@ -123,6 +128,7 @@ class LADConfig:
     rebuild: Literal["bvs", "sites"] = "bvs"
     combine: Literal["wta", "precision"] = "wta"
     route_copy: bool | None = None
+    pack_experts: bool | None = None
     rate_hz: float = 10.0
     assist_max_var: float | None = None
 
@@ -147,6 +153,8 @@ class LADConfig:
             raise ValueError(f"combine: expected 'wta' or 'precision', got {self.combine!r}")
         if self.route_copy is not None and not isinstance(self.route_copy, bool):
             raise ValueError(f"route_copy: expected None or a bool, got {self.route_copy!r}")
+        if self.pack_experts is not None and not isinstance(self.pack_experts, bool):
+            raise ValueError(f"pack_experts: expected None or a bool, got {self.pack_experts!r}")
         if not np.isfinite(self.rate_hz) or self.rate_hz <= 0:
             raise ValueError(f"rate_hz: must be finite and > 0 [Hz], got {self.rate_hz!r}")
         g = self.assist_max_var
