@@ -147,10 +147,9 @@ class MixtureConfig:
             default backend is a CPU (:func:`default_pack_experts`). On a CPU a LAD step
             then passes 26 arrays instead of 74 and reads or writes an expert with one
             slice per dtype (K_max = 10 learning 0.88 -> 0.78 ms). On a GPU the per-leaf
-            layout measured faster (a LAD sweep on an H200, K_max = 10, 4,096 configurations:
-            0.79 against 0.71 million configuration-steps/s, ``bench/bench_sweep_scaling.py``):
-            there the whole-row gather and scatter and the copies sliced out of the row cost
-            more than the per-leaf kernels they replace. Only speed and
+            layout measured a little faster (a LAD sweep on an H200, K_max = 10, 4,096
+            configurations, ``bench/bench_sweep_scaling.py``: 0.80 against 0.78 million
+            configuration-steps/s; 0.71 before the rows were aligned to 128 bytes). Only speed and
             the number of state arrays depend on it: results are bit-identical.
     """
 

@@ -102,7 +102,7 @@ class LADConfig:
             backend is a CPU (:func:`ladjax.mixture.default_route_copy`). Speed only: the
             results agree up to the order of a sum.
         pack_experts: the mixtures store their experts one buffer per dtype
-            (:class:`ladjax.mixture.Stacked`): faster on a CPU, slower on a GPU (see
+            (:class:`ladjax.mixture.Stacked`): faster on a CPU, a little slower on a GPU (see
             :class:`ladjax.mixture.MixtureConfig`). ``None`` (default): on where JAX's default
             backend is a CPU (:func:`ladjax.mixture.default_pack_experts`). Speed only: the
             results are bit-identical.
