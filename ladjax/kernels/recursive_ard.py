@@ -37,8 +37,9 @@ def recursive_ard(
         The covariance, of the broadcast leading shape.
     """
     sq = _scaled_sq_dist(params.log_lengthscale, s1, s2)  # (..., tau)
-    inv_rho = jnp.exp(-params.log_rho)
     kappa = jnp.ones(sq.shape[:-1], sq.dtype)
+    # Broadcast once: the gradient then sums over the leading axes once, not once per lag.
+    inv_rho = jnp.broadcast_to(jnp.exp(-params.log_rho), kappa.shape)
     for j in range(sq.shape[-1]):
         kappa = jnp.exp(-0.5 * sq[..., j] + (kappa - 1.0) * inv_rho)
     return jnp.exp(params.log_amplitude) * kappa
@@ -88,9 +89,9 @@ def _slot_sq_gram(log_lengthscale, basis):
 
 def _recursion(params: RecursiveARDParams, sq, axis: int):
     """``sigma_f^2 kappa_tau`` from the per-lag distances ``sq``, the lag on ``axis``."""
-    inv_rho = jnp.exp(-params.log_rho)
     lags = jnp.moveaxis(sq, axis, 0)
     kappa = jnp.ones(lags.shape[1:], sq.dtype)
+    inv_rho = jnp.broadcast_to(jnp.exp(-params.log_rho), kappa.shape)
     for j in range(lags.shape[0]):
         kappa = jnp.exp(-0.5 * lags[j] + (kappa - 1.0) * inv_rho)
     return jnp.exp(params.log_amplitude) * kappa
