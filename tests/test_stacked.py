@@ -9,7 +9,7 @@ import pytest
 
 from ladjax import policy
 from ladjax.data import EnvironmentState, Label, Observation, UserState
-from ladjax.mixture import Stacked, unstacked
+from ladjax.mixture import MixtureConfig, Stacked, unstacked
 from ladjax.policy.experts import mixtures
 from ladjax.sogp.state import SOGPState
 
@@ -188,3 +188,10 @@ def test_sync_routing_stores_experts_as_the_config_says():
         strict=True,
     ):
         np.testing.assert_array_equal(a, b)
+
+
+def test_pack_experts_must_be_a_bool():
+    with pytest.raises(ValueError, match="pack_experts"):
+        policy.LADConfig(pack_experts="yes")
+    with pytest.raises(ValueError, match="pack_experts"):
+        MixtureConfig(k_max=2, pack_experts=1)
