@@ -99,19 +99,22 @@ def _obs(cfg):
     return Observation(UserState(f[0:2], f[2:4]), EnvironmentState(f[4:]))
 
 
-def test_learning_step_copies_no_expert_buffer():
+@pytest.mark.parametrize("packed", [True, False], ids=["packed", "per-leaf"])
+def test_learning_step_copies_no_expert_buffer(packed):
     """Every read of the experts is ordered before their in-place update, so the learning
-    program copies no whole packed buffer. XLA did (1.5 MB a step at K_max = 10) while one
-    prediction output was left out of the targets' dependencies, and while the int32 row of
-    an updated expert was computed from float32 reads that the float32 write did not wait
-    for. Paper sizes: XLA's fusion choices, and so the copies, depend on them."""
-    cfg = policy.LADConfig(k_max=10)
+    program copies no whole packed buffer (or, stored per leaf, no large stacked leaf). XLA
+    did (1.5 MB a step at K_max = 10) while one prediction output was left out of the
+    targets' dependencies, and while the int32 row of an updated expert was computed from
+    float32 reads that the float32 write did not wait for. Paper sizes: XLA's fusion
+    choices, and so the copies, depend on them."""
+    cfg = policy.LADConfig(k_max=10, pack_experts=packed)
     model = policy.lad(cfg, donate=True)
     state = model.init()
     obs = _obs(cfg)
     label = Label(h=np.bool_(True), a=np.zeros(2, np.float32))
     hlo = model.step.jitted.lower(state, obs, label).compile().as_text()
-    buffers = {tuple(np.shape(b)) for m in (state.when, state.how) for b in m.experts.buffers}
+    experts = [b for m in (state.when, state.how) for b in jax.tree_util.tree_leaves(m.experts)]
+    buffers = {tuple(np.shape(b)) for b in experts if packed or np.size(b) >= 1000}
     copied = {
         tuple(int(n) for n in dims.split(",") if n)
         for dims in re.findall(r"= \w+\[([\d,]*)\][^ ]* copy\(", hlo)
