@@ -1,14 +1,32 @@
 """Test configuration: float64 available everywhere (tests compare against exact algebra in
-float64 and opt into float32 explicitly where users run), hypothesis profiles for CI."""
+float64 and opt into float32 explicitly where users run), hypothesis profiles for CI, and a
+persistent compilation cache."""
 
+import getpass
 import os
 import subprocess
 import sys
+import tempfile
 
 import jax
 import pytest
 from hypothesis import HealthCheck, settings
 
+# Many tests compile the same programs (the same small configs, in this process, in the other
+# pytest-xdist worker and in the subprocesses that check fresh processes): JAX's persistent
+# cache compiles each once. It is keyed by the program, the compiler options and the JAX
+# version, so a kept directory is safe; set JAX_COMPILATION_CACHE_DIR to move it. Exported
+# so that subprocesses share it.
+os.environ.setdefault(
+    "JAX_COMPILATION_CACHE_DIR",
+    os.path.join(tempfile.gettempdir(), f"ladjax-tests-jax-cache-{getpass.getuser()}"),
+)
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.3")
+jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
+jax.config.update(
+    "jax_persistent_cache_min_compile_time_secs",
+    float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]),
+)
 jax.config.update("jax_enable_x64", True)
 
 settings.register_profile(
