@@ -15,9 +15,10 @@ the expert's own *unit-variance* kernel ``kappa = k / sigma_f^2``::
 
 ``d_k`` is the squared feature-space distance of ``x`` to the mean of the expert's BVs
 (dimensionless; in ``[0, 2]`` for a non-negative kernel such as ReARD). ``S_k`` is kept in the state
-and updated in ``O(|B_k|)`` kernel evaluations per step from the expert's ``UpdateInfo``
-(``full``: the sample entered the first free slot; ``deleted``: a slot was freed, possibly the
-one just filled), and recomputed in ``O(|B_k|^2)`` after an OIESGP rebuild (which changes the
+and updated in ``O(|B_k|)`` per step from the expert's ``UpdateInfo`` (``full``: the sample
+entered the first free slot; ``deleted``: a slot was freed, possibly the one just filled), with
+kernel values already at hand: the routing row of ``x`` and the deleted BV's row of the
+expert's ``K_B``. It is recomputed in ``O(|B_k|^2)`` after an OIESGP rebuild (which changes the
 kernel's hyper-parameters), through the same slot-last kernel rows as routing.
 
 **Routing**: if ``exp(-d_k) < w_gen`` for every active expert and fewer than ``K_max`` exist,
@@ -80,8 +81,8 @@ class _Expert:
             refactor_now = (jnp.asarray(step) + 1) % self.config.refactor_every == 0
         return self.learner.update(state, x, y, refactor_now=refactor_now)
 
-    def predict(self, state, x) -> Prediction:
-        return self.learner.predict(state, x)
+    def predict(self, state, x, k=None) -> Prediction:
+        return self.learner.predict(state, x, k=k)
 
     def gp(self, state) -> SOGPState:
         return state.gp if self.kind == "oiesgp" else state
@@ -225,10 +226,6 @@ class MixtureInfo(NamedTuple):
 # ---------------------------------------------------------------------------------------------
 # Kernel sums.
 # ---------------------------------------------------------------------------------------------
-def _unit_kernel(cfg: SOGPConfig, kparams, a, b):
-    return cfg.kernel_fn(kparams, a, b) / amplitude(kparams)
-
-
 def _slot_last(basis: Float[Array, "... M tau d"]) -> Float[Array, "... tau d M"]:
     return jnp.moveaxis(basis, -3, -1)
 
@@ -247,19 +244,20 @@ def bv_sum(config: SOGPConfig, gp: SOGPState) -> Float[Array, ""]:
 
 
 def _bv_sum_step(
-    config: SOGPConfig,
     s: Float[Array, ""],
     gp_old: SOGPState,
-    x: Float[Array, "tau d"],
+    gp_new: SOGPState,
     k_x: Float[Array, " M"],
     ginfo: UpdateInfo,
 ) -> Float[Array, ""]:
-    """``S`` after one GP update, in ``O(M)`` kernel evaluations.
+    """``S`` after one GP update, in ``O(M)``, from kernel values the update already holds.
 
     Args:
         s: ``S`` before the update.
         gp_old: the GP state before the update (its kernel parameters were used).
-        x: the sample window.
+        gp_new: the GP state after the update, before any rebuild (a rebuild recomputes
+            ``S`` anyway): its ``gram`` is ``K_B`` of the enlarged set, and a freed slot keeps
+            its row (``ladjax.sogp.update`` leaves freed rows stale).
         k_x: ``(M,)`` ``kappa(b_j, x)`` over ``gp_old``'s active slots (0 elsewhere).
         ginfo: the update's info: ``full`` put ``x`` into slot ``argmin(gp_old.active)``;
             ``deleted >= 0`` then freed a slot of the enlarged set (maybe the new one).
@@ -267,11 +265,12 @@ def _bv_sum_step(
     full = ginfo.full
     free = jnp.argmin(gp_old.active)
     s = s + jnp.where(full, 2.0 * jnp.sum(k_x) + 1.0, 0.0)
-    basis = gp_old.basis.at[free].set(jnp.where(full, x, gp_old.basis[free]))
     act = gp_old.active.at[free].set(gp_old.active[free] | full)
     d = ginfo.deleted
     i = jnp.maximum(d, 0)
-    row = _unit_kernel(config, gp_old.params.kernel, basis, basis[i][None])
+    # K_B's row i holds k(b_i, b_j) under gp_old's parameters for every slot j of the
+    # enlarged set: the kernel row of the deleted BV need not be evaluated again.
+    row = gp_new.gram[i] / amplitude(gp_old.params.kernel)
     others = act & (jnp.arange(act.shape[0]) != i)
     removed = 2.0 * jnp.sum(jnp.where(others, row, 0.0)) + 1.0
     return s - jnp.where(d >= 0, removed, 0.0)
@@ -461,7 +460,7 @@ def update(
     old = _take(state.experts, k)
     new, einfo = expert.update(old, x, y, step)
     ginfo = expert.gp_info(einfo)
-    s = _bv_sum_step(cfg, state.bv_sum[k], expert.gp(old), x_safe, k_x[k], ginfo)
+    s = _bv_sum_step(state.bv_sum[k], expert.gp(old), expert.gp(new), k_x[k], ginfo)
     rebuilt = expert.rebuilt(einfo)
     if rebuilt is not None:
         # Branch on the shared schedule where there is one: under ``vmap`` over
@@ -512,10 +511,15 @@ def predict(
     give the prior of an untouched expert. ``rows``: optional precomputed
     ``kernel_rows(state, x)``.
     """
-    _, d = kernel_rows(config, expert, state, x) if rows is None else rows
+    k_x, d = kernel_rows(config, expert, state, x) if rows is None else rows
     k = jnp.argmin(d).astype(jnp.int32)
     if config.combine == "wta":
-        return expert.predict(_take(state.experts, k), x)
+        # The nearest expert's kernel vector is its routing row (unit variance, rescaled):
+        # not evaluated again. A non-finite window predicts NaN, as the expert itself would.
+        chosen = _take(state.experts, k)
+        k_vec = k_x[k] * amplitude(expert.gp(chosen).params.kernel)
+        finite = jnp.all(jnp.isfinite(check_window(expert.config, x, state.bv_sum.dtype)))
+        return expert.predict(chosen, x, k=jnp.where(finite, k_vec, jnp.nan))
     preds = jax.vmap(expert.predict, in_axes=(0, None))(_view(state.experts), x)
     any_active = jnp.any(state.active)
     w = jnp.where(state.active | ~any_active, 1.0 / preds.var, 0.0)

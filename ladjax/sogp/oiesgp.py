@@ -180,9 +180,10 @@ class OIESGP:
         on, unbatched under ``vmap`` when ``step`` is."""
         return self.sngd.due(jnp.asarray(step) + 1)
 
-    def predict(self, state: OIESGPState, x):
-        """Posterior at window ``x`` with the model's (averaged) hyper-parameters."""
-        return _predict.predict(self.config, state.gp, x)
+    def predict(self, state: OIESGPState, x, *, k=None):
+        """Posterior at window ``x`` with the model's (averaged) hyper-parameters; ``k``:
+        optional kernel vector of ``x`` computed beforehand (see ``ladjax.sogp.predict``)."""
+        return _predict.predict(self.config, state.gp, x, k=k)
 
     def lengthscales(self, state: OIESGPState):
         """Current length-scales per input dimension (the paper's Fig. 6), in input units."""

@@ -11,17 +11,18 @@ from ladjax.sogp.state import Prediction, SOGPState
 from ladjax.sogp.update import check_window, kernel_vector
 
 
-def predict(config: SOGPConfig, state: SOGPState, x) -> Prediction:
+def predict(config: SOGPConfig, state: SOGPState, x, *, k=None) -> Prediction:
     """Latent posterior at one window ``x`` (``(tau, dim)``).
 
     ``mean = k_x^T alpha`` (``(p,)``), ``var = k(x, x) + k_x^T C k_x``, computed in whitened
     form as ``gamma(x) + w^T cov w`` with ``w = W k_x`` (> 0; floored at ``u k*``),
     ``noise = sigma_n^2``. With no BVs this is the prior ``(0, sigma_f^2)``. ``vmap`` it for
-    many windows.
+    many windows. ``k``: optional ``kernel_vector(config, state, x)`` computed beforehand
+    (``(M,)``, 0 on inactive slots), e.g. by a mixture's routing.
     """
     x = check_window(config, x, state.mean.dtype)
     kss = amplitude(state.params.kernel)
-    k = kernel_vector(config, state, x)
+    k = kernel_vector(config, state, x) if k is None else k
     w = state.inv_sqrt @ k
     gamma = jnp.maximum(kss - w @ w, 0.0)
     var = jnp.maximum(gamma + w @ (state.cov @ w), jnp.finfo(kss.dtype).eps * kss)
