@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 from jax.scipy.linalg import cho_solve, solve_triangular
 
+from ladjax.sogp import skinny
 from ladjax.sogp.config import SOGPConfig, SOGPParams
 from ladjax.sogp.state import SOGPState, active_mask, init
 from ladjax.sogp.update import _assimilate, _posterior, qc_diagonal
@@ -48,7 +49,7 @@ def _rebuild_regression(config: SOGPConfig, state: SOGPState, params: SOGPParams
     l0 = jnp.where(both, chol, 0.0)
     noise = jnp.exp(params.log_noise)
     system = jnp.linalg.cholesky(l0.T @ l0 + noise * eye)
-    mean = cho_solve((system, True), l0.T @ state.targets)
+    mean = cho_solve((system, True), skinny.tmatmul(l0, state.targets))
     cov = noise * cho_solve((system, True), eye)
     return _whitened_state(state, params, gram, chol, mean, cov)
 
@@ -144,7 +145,7 @@ def reprior(config: SOGPConfig, state: SOGPState, params: SOGPParams) -> SOGPSta
     site_mean = cho_solve((s_chol, True), state.mean)
     system = jnp.linalg.cholesky(eye + rot.T @ site_prec @ rot)
     cov = cho_solve((system, True), eye)
-    mean = cho_solve((system, True), rot.T @ site_mean)
+    mean = cho_solve((system, True), skinny.tmatmul(rot, site_mean))
     return _whitened_state(state, params, gram, chol, mean, cov)
 
 

@@ -30,6 +30,7 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from ladjax._compat import is_tracer
+from ladjax.sogp import skinny
 from ladjax.sogp.config import SOGPConfig, SOGPParams
 
 
@@ -176,7 +177,7 @@ def precision(state: SOGPState) -> Float[Array, "M M"]:
 
 def alpha(state: SOGPState) -> Float[Array, "M p"]:
     """Csato–Opper ``alpha = W^T mean`` (``(M, p)``, zero on inactive slots)."""
-    return jnp.where(active_mask(state)[:, None], state.inv_sqrt.T @ state.mean, 0.0)
+    return jnp.where(active_mask(state)[:, None], skinny.tmatmul(state.inv_sqrt, state.mean), 0.0)
 
 
 def covariance_correction(state: SOGPState) -> Float[Array, "M M"]:

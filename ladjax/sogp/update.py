@@ -26,6 +26,7 @@ from jaxtyping import Array, Float
 from ladjax._branch import run_if
 from ladjax.data.validate import check_array
 from ladjax.kernels import amplitude
+from ladjax.sogp import skinny
 from ladjax.sogp.config import SOGPConfig
 from ladjax.sogp.likelihoods import gaussian_coefficients, probit_coefficients
 from ladjax.sogp.state import SOGPState, UpdateInfo, active_mask
@@ -112,7 +113,7 @@ def _delete_posterior(
     w = post.inv_sqrt
 
     # Scores |alpha_i|^2 / (Q_ii + C_ii) (or / Q_ii), with Q + C = W^T cov W.
-    alpha = w.T @ post.mean
+    alpha = skinny.tmatmul(w, post.mean)
     denom = post.qc_diag if config.deletion == "kl" else jnp.sum(w * w, axis=0)
     score = jnp.sum(alpha * alpha, axis=1) / jnp.maximum(denom, tiny)
     i = jnp.argmin(jnp.where(active, score, jnp.inf)) if index is None else index
@@ -187,7 +188,7 @@ def _refactor_posterior(post: _Posterior, gram, active) -> _Posterior:
     inv_sqrt = solve_triangular(chol, eye, lower=True)
     return _Posterior(
         inv_sqrt=inv_sqrt,
-        mean=rot @ post.mean,
+        mean=skinny.matmul(rot, post.mean),
         cov=cov,
         qc_diag=qc_diagonal(inv_sqrt, cov, active),
     )
