@@ -15,6 +15,17 @@ EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
 # script -> extra arguments that keep the run short (the script's own defaults otherwise)
 SMALL = {
+    "expert_threshold_sweep.py": [
+        "--demos",
+        "2",
+        "--w-gen",
+        "0.3",
+        "0.4",
+        "--k-max",
+        "8",
+        "--out",
+        "{tmp}/et",
+    ],
     "io_faults.py": [],
     "io_sim_session.py": ["--demonstrate", "12", "--assist", "6"],
     "lad_assistance_2d.py": [],
