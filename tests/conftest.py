@@ -15,8 +15,8 @@ from hypothesis import HealthCheck, settings
 # Many tests compile the same programs (the same small configs, in this process, in the other
 # pytest-xdist worker and in the subprocesses that check fresh processes): JAX's persistent
 # cache compiles each once. It is keyed by the program, the compiler options and the JAX
-# version, so a kept directory is safe; set JAX_COMPILATION_CACHE_DIR to move it. Exported
-# so that subprocesses share it.
+# version, so a kept directory is safe (a full run adds about 20 MB; delete it at will); set
+# JAX_COMPILATION_CACHE_DIR to move it. Exported so that subprocesses share it.
 os.environ.setdefault(
     "JAX_COMPILATION_CACHE_DIR",
     os.path.join(tempfile.gettempdir(), f"ladjax-tests-jax-cache-{getpass.getuser()}"),
