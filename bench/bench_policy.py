@@ -18,6 +18,12 @@ Paper settings: d = 19, tau = 10, capacity 50, float32, Table 1 hyper-parameters
 Usage::
 
     python bench/bench_policy.py --pin-cpu 0 --out bench/results/policy_cpu.json
+
+``--sync-dispatch`` runs every CPU computation inline in the calling thread
+(``jax.config.update("jax_cpu_enable_async_dispatch", False)`` before the first computation)
+instead of handing it to JAX's dispatch thread: what a
+loop that calls ``step`` and waits for it can use. (``ladjax``'s live runner pipelines the
+step and needs the default.) The JSON records which was used (``async_dispatch``).
     python bench/bench_policy.py --skip-latency --skip-replay --sweep 1024 4096 \\
         --out bench/results/policy_gpu.json
 """
@@ -38,6 +44,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from common import machine_info, summarize, write_json
+
+if "--sync-dispatch" in sys.argv:  # before the first computation creates the CPU client
+    jax.config.update("jax_cpu_enable_async_dispatch", False)
 
 from ladjax import data, policy
 from ladjax.data import EnvironmentState, Label, Observation, UserState
@@ -233,10 +242,20 @@ def main() -> None:
     ap.add_argument("--skip-latency", action="store_true")
     ap.add_argument("--skip-replay", action="store_true")
     ap.add_argument("--pin-cpu", type=int, default=None, help="run on this one CPU core")
+    ap.add_argument(
+        "--sync-dispatch",
+        action="store_true",
+        help="run CPU computations inline (jax_cpu_enable_async_dispatch = False)",
+    )
     ap.add_argument("--out", default="bench/results/policy.json")
     args = ap.parse_args()
 
-    result = {"machine": machine_info(), "pinned_cpu": args.pin_cpu, "dtype": "float32"}
+    result = {
+        "machine": machine_info(),
+        "pinned_cpu": args.pin_cpu,
+        "dtype": "float32",
+        "async_dispatch": not args.sync_dispatch,
+    }
     if not args.skip_latency:
         result["latency"] = [
             latency(k, args.calls, donate, args.help_fraction)
