@@ -31,11 +31,11 @@ SMALL = {
     "bench_policy.py": (
         [
             "--k-max", "2", "--calls", "30", "--replay-steps", "20", "--repeats", "1",
-            "--sweep", "4", "--sweep-steps", "20", "--sweep-demos", "1",
+            "--sweep", "4", "--sweep-steps", "20", "--sweep-demos", "1", "--sync-dispatch",
             "--out", "{tmp}/out.json",
         ],
         "out.json",
-        ["machine", "latency", "replay", "sweep"],
+        ["machine", "latency", "replay", "sweep", "async_dispatch"],
     ),
     "bench_routing.py": (
         ["--configs", "4", "--k-max", "2", "--slots", "8", "--repeats", "1",
