@@ -18,14 +18,14 @@ Paper settings: d = 19, tau = 10, capacity 50, float32, Table 1 hyper-parameters
 Usage::
 
     python bench/bench_policy.py --pin-cpu 0 --out bench/results/policy_cpu.json
+    python bench/bench_policy.py --skip-latency --skip-replay --sweep 1024 4096 \\
+        --out bench/results/policy_gpu.json
 
 ``--sync-dispatch`` runs every CPU computation inline in the calling thread
 (``jax.config.update("jax_cpu_enable_async_dispatch", False)`` before the first computation)
-instead of handing it to JAX's dispatch thread: what a
-loop that calls ``step`` and waits for it can use. (``ladjax``'s live runner pipelines the
-step and needs the default.) The JSON records which was used (``async_dispatch``).
-    python bench/bench_policy.py --skip-latency --skip-replay --sweep 1024 4096 \\
-        --out bench/results/policy_gpu.json
+instead of handing it to JAX's dispatch thread: what a loop that calls ``step`` and waits for
+it can use (ladjax's live runner pipelines the step and needs the default). The JSON records
+which was used (``async_dispatch``).
 """
 
 from __future__ import annotations
