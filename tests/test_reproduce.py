@@ -17,6 +17,7 @@ from ladjax.experiments.reproduce import (
     ReproduceConfig,
     compute_checks,
     ks_2samp,
+    onset_attribution,
     to_jsonable,
     zone_attribution,
 )
@@ -172,6 +173,10 @@ def test_reproduce_command_tiny_run_writes_results_and_figures(tmp_path):
     assert ks["p_value"] is None or 0.0 <= ks["p_value"] <= 1.0
     mz = cl["model_assistance"]
     assert mz["steps"] == mz["hard_right"] + mz["soft_right"] + mz["left"] + mz["none"]
+    for c in ("model_onset", "demonstrator_onset"):
+        o = cl[c]
+        assert o["laps"] == 3 and set(o["zones"]) == {"R1", "R2"}
+        assert all(0 <= z["early_laps"] <= z["laps_with_onset"] <= 3 for z in o["zones"].values())
     assert set(s["checks"]) == set(CHECKS)
     assert all(c["ok"] in (True, False, None) for c in s["checks"].values())
     assert s["machine"]["backend"] and s["timing"]["total_s"] > 0
@@ -203,3 +208,33 @@ def test_checks_follow_the_must_show_thresholds():
     bad_z = {"steps": 100, "hard_fraction": 0.85, "soft_right": 2, "left": 0}
     c = compute_checks(summary(0.96, 0.97, 1, 0.12, 50.0, 46.1, 61.6, bad_z))
     assert not any(v["ok"] for v in c.values())
+
+
+def test_onset_attribution_measures_where_each_lap_starts_helping():
+    # a 20 m loop: hard zones R1 [4, 6] m and R2 [14, 16] m, a left zone between them
+    course = SimpleNamespace(
+        zone_names=("R1", "L1", "R2"),
+        hard=np.array([True, False, True]),
+        zone_s=np.array([5.0, 8.5, 15.0]),
+        zone_before=np.array([1.0, 0.5, 1.0]),
+        zone_after=np.array([1.0, 0.5, 1.0]),
+        line=SimpleNamespace(length=20.0),
+    )
+    progress = np.tile(np.arange(0.0, 20.0, 0.5), (4, 1))  # 40 steps of 0.5 m, every lap
+    assist = np.zeros_like(progress, bool)
+    assist[0, [9, 10, 29, 30]] = True  # R1 from 4.5 m, R2 from 14.5 m
+    assist[1, [7, 11, 27]] = True  # R1 from 3.5 m (0.5 m early), R2 from 13.5 m (early)
+    assist[2, [1, 10]] = True  # at 0.5 m, after R2's end (cyclically): R1's onset, 3.5 m early
+    assist[3, [*range(10, 14), 29]] = True  # a run from R1 past its end is not R2's onset
+    mask = np.ones_like(assist)
+    mask[2, 0:5] = False  # ... unless those steps do not count
+    o = onset_attribution(course, assist, progress)
+    assert o["laps"] == 4 and o["early_laps"] == 3
+    r1, r2 = o["zones"]["R1"], o["zones"]["R2"]
+    assert r1["onset_m"]["values"] == pytest.approx([0.5, -0.5, -3.5, 1.0])
+    assert [r2["onset_m"]["values"][i] for i in (0, 1, 3)] == pytest.approx([0.5, -0.5, 0.5])
+    assert r2["onset_m"]["values"][2] is None and r2["laps_with_onset"] == 3
+    assert r1["early_laps"] == 2 and r2["early_laps"] == 1
+    o = onset_attribution(course, assist, progress, mask)
+    assert o["zones"]["R1"]["onset_m"]["values"] == pytest.approx([0.5, -0.5, 1.0, 1.0])
+    assert o["onset_m"]["median"] == pytest.approx(0.5) and o["early_laps"] == 2

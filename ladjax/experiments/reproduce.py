@@ -516,6 +516,59 @@ def zone_attribution(course, assist, zone, progress=None) -> dict:
     return out
 
 
+def onset_attribution(course, assist, progress, mask=None) -> dict:
+    """When assistance starts at each hard-turn zone, lap by lap.
+
+    A lap's onset at zone ``z`` is the first step on the stretch from the end of the previous
+    hard-turn zone (cyclically) to the end of ``z`` where assistance switches on (a run that
+    began earlier and spills over the previous zone's end is not an onset); its offset is
+    that step's arc length [m] from the start of ``z`` (negative: before the zone).
+
+    Args:
+        course: the course (``zone_names``, ``hard``, ``zone_s``, ``zone_before``,
+            ``zone_after``, ``line.length``).
+        assist: ``(laps, T)`` bool, the assistance flag of every step.
+        progress: ``(laps, T)`` arc length along the centreline [m] of every step.
+        mask: optional ``(laps, T)`` bool, the steps that count (default: all).
+
+    Returns:
+        ``{"laps", "early_laps", "onset_m": stats over every zone and lap, "zones": {name:
+        {"laps_with_onset", "early_laps", "onset_m"}}}``; ``early_laps`` counts lap-zone
+        pairs whose onset lies before the zone.
+    """
+    assist = np.atleast_2d(np.asarray(assist, bool))
+    s = np.mod(np.atleast_2d(np.asarray(progress, float)), course.line.length)
+    if mask is not None:
+        assist = assist & np.atleast_2d(np.asarray(mask, bool))
+    rises = assist & ~np.pad(assist, ((0, 0), (1, 0)))[:, :-1]
+    length = course.line.length
+    hard = np.flatnonzero(np.asarray(course.hard))
+    start = np.asarray(course.zone_s, float) - np.asarray(course.zone_before, float)
+    end = np.asarray(course.zone_s, float) + np.asarray(course.zone_after, float)
+    zones, pooled = {}, []
+    for n, z in enumerate(hard):
+        prev_end = end[hard[n - 1]]  # the zone itself when it is the only hard one
+        span = np.mod(end[z] - prev_end, length) or length
+        on = rises & (np.mod(s - prev_end, length) <= span)
+        offsets = np.full(assist.shape[0], np.nan)
+        for lap in np.flatnonzero(on.any(axis=1)):
+            into = np.mod(s[lap, np.argmax(on[lap])] - start[z], length)
+            offsets[lap] = into if into <= end[z] - start[z] else into - length
+        pooled.append(offsets)
+        zones[course.zone_names[z]] = {
+            "laps_with_onset": int(np.isfinite(offsets).sum()),
+            "early_laps": int(np.sum(offsets < 0)),
+            "onset_m": _stats(offsets),
+        }
+    pooled = np.concatenate(pooled) if pooled else np.zeros(0)
+    return {
+        "laps": int(assist.shape[0]),
+        "early_laps": int(np.sum(pooled < 0)),
+        "onset_m": {k: v for k, v in _stats(pooled).items() if k != "values"},
+        "zones": zones,
+    }
+
+
 def _gap_to_hard(course, s) -> float:
     """Largest distance [m] along the centreline from the points ``s`` to a hard-turn zone."""
     length = course.line.length
@@ -713,6 +766,10 @@ def _summarise(cfg, env, demos, demo_laps, runs, loop, orders, nb, na, dt) -> di
         loop["demonstrator"]["zone"],
         loop["demonstrator"]["progress"],
     )
+    onsets = {
+        c: onset_attribution(course, loop[c]["assist"], loop[c]["progress"], loop[c]["mask"])
+        for c in ("model", "demonstrator")
+    }
     closed = {
         "lap_time_s": lap,
         "ks_model_vs_demonstrator": {"statistic": ks_d, "p_value": ks_p},
@@ -720,6 +777,8 @@ def _summarise(cfg, env, demos, demo_laps, runs, loop, orders, nb, na, dt) -> di
         "model_over_demonstrator": ratio("model", "demonstrator"),
         "model_assistance": zones,
         "demonstrator_assistance": demo_zones,
+        "model_onset": onsets["model"],
+        "demonstrator_onset": onsets["demonstrator"],
         "single_demonstration_models": len(mix),
     }
 
@@ -938,6 +997,22 @@ def table_rows(summary: dict) -> list[tuple[str, str, str]]:
             "hard turns only",
         )
     )
+    if "model_onset" in cl:
+
+        def onset(o):
+            st = o["onset_m"]
+            if st["median"] is None:
+                return "—"
+            return f"{st['median']:.2f} [{st['min']:.2f}, {st['max']:.2f}]"
+
+        mo, do = cl["model_onset"], cl["demonstrator_onset"]
+        rows.append(
+            (
+                "Onset into hard zones [m]: model / dem.",
+                f"{onset(mo)} ({mo['early_laps']} early) / {onset(do)}",
+                "alike (Fig. 12)",
+            )
+        )
     ls = summary["lengthscales"]
     rows.append(
         (
