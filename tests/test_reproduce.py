@@ -65,9 +65,9 @@ def test_zone_attribution_counts_kinds_and_outside():
     assert empty["steps"] == 0 and empty["hard_fraction"] is None
 
 
-def test_zone_attribution_distance_of_stray_steps_to_the_nearest_hard_zone():
-    # a 20 m loop: hard zones [4, 6] and [14, 16] m, a left zone at [8, 9] m
-    course = SimpleNamespace(
+def _loop_course():
+    """A 20 m loop: hard zones R1 [4, 6] m and R2 [14, 16] m, a left zone L1 at [8, 9] m."""
+    return SimpleNamespace(
         zone_kinds=("hard_right", "left", "hard_right"),
         zone_names=("R1", "L1", "R2"),
         hard=np.array([True, False, True]),
@@ -76,6 +76,10 @@ def test_zone_attribution_distance_of_stray_steps_to_the_nearest_hard_zone():
         zone_after=np.array([1.0, 0.5, 1.0]),
         line=SimpleNamespace(length=20.0),
     )
+
+
+def test_zone_attribution_distance_of_stray_steps_to_the_nearest_hard_zone():
+    course = _loop_course()
     progress = np.array([3.7, 5.0, 8.5, 6.4, 19.0, 21.0])  # 21 m wraps to 1 m
     zone = np.array([-1, 0, 1, -1, -1, -1])
     z = zone_attribution(course, np.ones(6, bool), zone, progress)
@@ -211,15 +215,7 @@ def test_checks_follow_the_must_show_thresholds():
 
 
 def test_onset_attribution_measures_where_each_lap_starts_helping():
-    # a 20 m loop: hard zones R1 [4, 6] m and R2 [14, 16] m, a left zone between them
-    course = SimpleNamespace(
-        zone_names=("R1", "L1", "R2"),
-        hard=np.array([True, False, True]),
-        zone_s=np.array([5.0, 8.5, 15.0]),
-        zone_before=np.array([1.0, 0.5, 1.0]),
-        zone_after=np.array([1.0, 0.5, 1.0]),
-        line=SimpleNamespace(length=20.0),
-    )
+    course = _loop_course()
     progress = np.tile(np.arange(0.0, 20.0, 0.5), (4, 1))  # 40 steps of 0.5 m, every lap
     assist = np.zeros_like(progress, bool)
     assist[0, [9, 10, 29, 30]] = True  # R1 from 4.5 m, R2 from 14.5 m

@@ -536,15 +536,14 @@ def onset_attribution(course, assist, progress, mask=None) -> dict:
         {"laps_with_onset", "early_laps", "onset_m"}}}``; ``early_laps`` counts lap-zone
         pairs whose onset lies before the zone.
     """
+    length = course.line.length
     assist = np.atleast_2d(np.asarray(assist, bool))
-    s = np.mod(np.atleast_2d(np.asarray(progress, float)), course.line.length)
+    s = np.mod(np.atleast_2d(np.asarray(progress, float)), length)
     if mask is not None:
         assist = assist & np.atleast_2d(np.asarray(mask, bool))
     rises = assist & ~np.pad(assist, ((0, 0), (1, 0)))[:, :-1]
-    length = course.line.length
     hard = np.flatnonzero(np.asarray(course.hard))
-    start = np.asarray(course.zone_s, float) - np.asarray(course.zone_before, float)
-    end = np.asarray(course.zone_s, float) + np.asarray(course.zone_after, float)
+    start, end = _zone_bounds(course)
     zones, pooled = {}, []
     for n, z in enumerate(hard):
         prev_end = end[hard[n - 1]]  # the zone itself when it is the only hard one
@@ -569,6 +568,12 @@ def onset_attribution(course, assist, progress, mask=None) -> dict:
     }
 
 
+def _zone_bounds(course) -> tuple[np.ndarray, np.ndarray]:
+    """``(start, end)``: every zone's extent along the centreline [m], ``(Z,)`` each."""
+    apex = np.asarray(course.zone_s, float)
+    return apex - np.asarray(course.zone_before, float), apex + np.asarray(course.zone_after, float)
+
+
 def _gap_to_hard(course, s) -> float:
     """Largest distance [m] along the centreline from the points ``s`` to a hard-turn zone."""
     length = course.line.length
@@ -576,8 +581,8 @@ def _gap_to_hard(course, s) -> float:
     if hard.size == 0:
         return math.inf
     s = np.mod(s, length)[:, None]
-    lo = np.asarray(course.zone_s)[hard] - np.asarray(course.zone_before)[hard]
-    hi = np.asarray(course.zone_s)[hard] + np.asarray(course.zone_after)[hard]
+    start, end = _zone_bounds(course)
+    lo, hi = start[hard], end[hard]
     d_lo = np.mod(lo - s, length)  # ahead of the point to the zone's start
     d_hi = np.mod(s - hi, length)  # behind the point from the zone's end
     return float(np.max(np.min(np.minimum(d_lo, d_hi), axis=1)))
@@ -757,26 +762,18 @@ def _summarise(cfg, env, demos, demo_laps, runs, loop, orders, nb, na, dt) -> di
         x, y = lap[a]["mean"], lap[b]["mean"]
         return x / y if x is not None and y not in (None, 0) else None
 
-    zones = zone_attribution(
-        course, loop["model"]["assist"], loop["model"]["zone"], loop["model"]["progress"]
-    )
-    demo_zones = zone_attribution(
-        course,
-        loop["demonstrator"]["assist"],
-        loop["demonstrator"]["zone"],
-        loop["demonstrator"]["progress"],
-    )
-    onsets = {
-        c: onset_attribution(course, loop[c]["assist"], loop[c]["progress"], loop[c]["mask"])
-        for c in ("model", "demonstrator")
-    }
+    where, onsets = {}, {}
+    for c in ("model", "demonstrator"):
+        r = loop[c]
+        where[c] = zone_attribution(course, r["assist"], r["zone"], r["progress"])
+        onsets[c] = onset_attribution(course, r["assist"], r["progress"], r["mask"])
     closed = {
         "lap_time_s": lap,
         "ks_model_vs_demonstrator": {"statistic": ks_d, "p_value": ks_p},
         "speedup_impaired_over_model": ratio("impaired", "model"),
         "model_over_demonstrator": ratio("model", "demonstrator"),
-        "model_assistance": zones,
-        "demonstrator_assistance": demo_zones,
+        "model_assistance": where["model"],
+        "demonstrator_assistance": where["demonstrator"],
         "model_onset": onsets["model"],
         "demonstrator_onset": onsets["demonstrator"],
         "single_demonstration_models": len(mix),
