@@ -138,10 +138,18 @@ def latency(
     state, min_size = filled_state(cfg, params)
     obs, labels = _obs_stream(cfg, calls + 50)
     _, demo_labels = _obs_stream(cfg, calls + 50, seed=4, help_fraction=help_fraction)
-    # compile both programs
+    live = policy.live(model) if donate else None
+    packed = (
+        live.pack(jax.tree_util.tree_map(lambda a: jnp.array(a, copy=True), state))
+        if live
+        else None
+    )
+    # compile both programs of each
     for i in range(5):
-        state, out = model.step(state, obs[i], labels[i])
-        state, out = model.step(state, obs[i])
+        for lab in (labels[i], None):
+            state, out = model.step(state, obs[i], lab)
+            if live:
+                packed, _ = live.step(packed, obs[i], lab)
     jax.block_until_ready(out)
     result = {
         "k_max": k_max,
@@ -152,29 +160,43 @@ def latency(
     }
     gc.collect()
     streams = {"learn": labels, "learn_demo": demo_labels, "assist": [None] * calls}
+    block = 100  # the two ways alternate in blocks of this many calls (this VM drifts)
     for mode, mode_labels in streams.items():
-        times = []
-        for i in range(calls):
-            lab = mode_labels[i]
-            t0 = time.perf_counter()
-            new, out = model.step(state, obs[i], lab)
-            jax.block_until_ready(out)
-            jax.block_until_ready(new)
-            times.append(time.perf_counter() - t0)
-            state = new
-        t = np.asarray(times) * 1e3
-        result[mode] = {
-            "calls": calls,
-            "p50_ms": float(np.percentile(t, 50)),
-            "p90_ms": float(np.percentile(t, 90)),
-            "p99_ms": float(np.percentile(t, 99)),
-            "max_ms": float(t.max()),
-            "mean_ms": float(t.mean()),
-        }
-        print(
-            f"K_max={k_max} {mode}: "
-            + ", ".join(f"{k} {v:.3f}" for k, v in result[mode].items() if k != "calls")
-        )
+        times: dict[str, list[float]] = {mode: [], f"live_{mode}": []}
+        for start in range(0, calls, block):
+            for i in range(start, min(start + block, calls)):
+                lab = mode_labels[i]
+                t0 = time.perf_counter()
+                new, out = model.step(state, obs[i], lab)
+                jax.block_until_ready(out)
+                jax.block_until_ready(new)
+                times[mode].append(time.perf_counter() - t0)
+                state = new
+            if live is None:
+                continue
+            for i in range(start, min(start + block, calls)):
+                lab = mode_labels[i]
+                t0 = time.perf_counter()
+                packed, out = live.step(packed, obs[i], lab)  # out is on the host
+                _ = out.command, out.assist  # what a live loop reads
+                jax.block_until_ready(packed)
+                times[f"live_{mode}"].append(time.perf_counter() - t0)
+        for key, ts in times.items():
+            if not ts:
+                continue
+            t = np.asarray(ts) * 1e3
+            result[key] = {
+                "calls": len(ts),
+                "p50_ms": float(np.percentile(t, 50)),
+                "p90_ms": float(np.percentile(t, 90)),
+                "p99_ms": float(np.percentile(t, 99)),
+                "max_ms": float(t.max()),
+                "mean_ms": float(t.mean()),
+            }
+            print(
+                f"K_max={k_max} {key}: "
+                + ", ".join(f"{k} {v:.3f}" for k, v in result[key].items() if k != "calls")
+            )
     n_when, n_how = policy.count_experts(state)
     result["experts_after"] = [int(n_when), int(n_how)]
     return result

@@ -29,6 +29,7 @@ SMALL = {
     "io_faults.py": [],
     "io_sim_session.py": ["--demonstrate", "12", "--assist", "6"],
     "lad_assistance_2d.py": [],
+    "lad_live_loop.py": ["--steps", "300"],
     "mixture_fig2.py": [],
     "oiesgp_feature_relevance.py": ["--steps", "300"],
     "reproduce_quick.py": ["--out", "{tmp}/reproduce"],

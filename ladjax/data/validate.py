@@ -102,19 +102,8 @@ def _fmt(trailing: Sequence[int | None]) -> str:
     return f"(..., {inner})" if trailing else "(...)"
 
 
-def validate_observation(obs, *, batch_shape: tuple[int, ...] | None = None) -> Observation:
-    """Validate an :class:`Observation` and return it with every leaf as a JAX array.
-
-    Args:
-        obs: the observation (any leading axes shared by all leaves).
-        batch_shape: if given, the exact leading shape every leaf must have (``()`` for a
-            single observation).
-
-    Raises:
-        TypeError: if ``obs`` is not an Observation or a leaf is not numeric.
-        ValueError: if a field is missing or mis-shaped; the message names the field
-            (``observation.user.velocity`` ...), its expected shape and its units.
-    """
+def _observation_leaves(obs) -> dict:
+    """The observation's arrays by field name, after checking its structure's types."""
     if not isinstance(obs, Observation):
         raise TypeError(f"observation: expected ladjax.data.Observation, got {type(obs).__name__}")
     if not isinstance(obs.user, UserState):
@@ -132,10 +121,27 @@ def validate_observation(obs, *, batch_shape: tuple[int, ...] | None = None) -> 
     leaves = {
         "user.velocity": obs.user.velocity,
         "user.command": obs.user.command,
-        "environment.laser": obs.environment.laser,
     }
     if obs.assistant is not None:
         leaves["assistant.command"] = obs.assistant.command
+    leaves["environment.laser"] = obs.environment.laser
+    return leaves
+
+
+def validate_observation(obs, *, batch_shape: tuple[int, ...] | None = None) -> Observation:
+    """Validate an :class:`Observation` and return it with every leaf as a JAX array.
+
+    Args:
+        obs: the observation (any leading axes shared by all leaves).
+        batch_shape: if given, the exact leading shape every leaf must have (``()`` for a
+            single observation).
+
+    Raises:
+        TypeError: if ``obs`` is not an Observation or a leaf is not numeric.
+        ValueError: if a field is missing or mis-shaped; the message names the field
+            (``observation.user.velocity`` ...), its expected shape and its units.
+    """
+    leaves = _observation_leaves(obs)
     checked = {}
     lead = batch_shape
     for key, value in leaves.items():
@@ -166,6 +172,53 @@ def validate_label(label, *, batch_shape: tuple[int, ...] | None = None) -> Labe
             f"label.h: expected shape {a.shape[:-1]} (that of label.a[..., 0]), got {h.shape}"
         )
     return Label(h=h, a=a)
+
+
+def _host_vector(name: str, value, size: int | None, units: str, dtype) -> np.ndarray:
+    if value is None:
+        raise ValueError(f"{name}: missing (expected an array of shape ({size},) {units})")
+    arr = np.asarray(value)
+    if arr.dtype.kind not in "biuf":
+        raise TypeError(f"{name}: expected a real floating dtype {units}, got {arr.dtype}")
+    want = () if size is None else (size,)
+    if arr.shape != want:
+        raise ValueError(f"{name}: expected shape {want} {units}, got {arr.shape}")
+    return arr.astype(dtype, copy=False).reshape(-1)
+
+
+def observation_vector(obs, dtype=np.float32) -> np.ndarray:
+    """One observation as a host ``(d,)`` numpy vector in the order of
+    :func:`~ladjax.data.types.features`, checked as :func:`validate_observation` checks it
+    (same messages) but without touching a device: for host loops that hand a jitted
+    function one array a step.
+
+    Raises:
+        TypeError / ValueError: for a mis-typed, missing or mis-shaped field, naming it.
+    """
+    leaves = _observation_leaves(obs)
+    sizes = [_OBS_FIELDS[key][0] for key in leaves]
+    values = list(leaves.values())
+    # the common case in few operations (a live loop calls this once a step)
+    if all(
+        type(v) is np.ndarray and v.shape == (n,) and v.dtype.kind in "biuf"
+        for v, n in zip(values, sizes, strict=True)
+    ):
+        return np.concatenate(values, dtype=dtype)
+    parts = []
+    for key, value in leaves.items():
+        size, units = _OBS_FIELDS[key]
+        parts.append(_host_vector(f"observation.{key}", value, size, units, dtype))
+    return np.concatenate(parts)
+
+
+def label_vector(label, dtype=np.float32) -> np.ndarray:
+    """One label as a host ``(3,)`` numpy vector ``(h, a_x, a_theta)`` (``h`` as 0/1), checked
+    on the host as :func:`validate_label` checks it."""
+    if not isinstance(label, Label):
+        raise TypeError(f"label: expected ladjax.data.Label, got {type(label).__name__}")
+    h = _host_vector("label.h", label.h, None, "(assist flag, 0/1)", dtype)
+    a = _host_vector("label.a", label.a, 2, "(a_x [m/s], a_theta [rad/s])", dtype)
+    return np.concatenate([h, a])
 
 
 def require_positive(name: str, value, units: str = "") -> np.ndarray:

@@ -7,6 +7,13 @@ Quick use::
     state, out = model.step(state, obs, label)       # demonstrating: predict, then learn
     state, out = model.step(state, obs)              # assisting: out.command, out.assist
     state, outs = ladjax.policy.replay(model.config, state, demo)   # lax.scan over a log
+
+For a host loop (numpy in, numpy out, one step a call), :func:`live` runs the same step on a
+packed state with fewer arrays to pass per call::
+
+    live = ladjax.policy.live(model)
+    packed = live.pack(state)
+    packed, out = live.step(packed, obs, label)
 """
 
 from ladjax.policy.checkpoint import config_from_dict, config_to_dict, load_model, save_model
@@ -17,6 +24,7 @@ from ladjax.policy.config import (
     LADConfig,
     LADParams,
 )
+from ladjax.policy.live import LiveModel, PackedState, live
 from ladjax.policy.metrics import auc, nlpd, precision_recall, rmse
 from ladjax.policy.model import (
     LADModel,
@@ -40,6 +48,8 @@ __all__ = [
     "LADModel",
     "LADParams",
     "LADState",
+    "LiveModel",
+    "PackedState",
     "PolicyOutput",
     "SweepResult",
     "auc",
@@ -51,6 +61,7 @@ __all__ = [
     "grid",
     "init",
     "lad",
+    "live",
     "load_model",
     "log_likelihood",
     "nlpd",
