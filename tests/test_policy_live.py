@@ -169,3 +169,19 @@ def test_bad_labels_states_and_dtypes_are_rejected():
         live.pack(packed)
     with pytest.raises(TypeError, match="LADModel"):
         policy.live("lad")
+
+
+def test_observation_vector_takes_lists_and_other_dtypes_like_the_model():
+    o = _obs(3, np.float64)
+    as_lists = Observation(
+        UserState(o.user.velocity.tolist(), o.user.command.tolist()),
+        EnvironmentState(o.environment.laser.tolist()),
+    )
+    want = np.concatenate([o.user.velocity, o.user.command, o.environment.laser]).astype(np.float32)
+    for obs in (o, as_lists):
+        got = data.observation_vector(obs, np.float32)
+        assert got.dtype == np.float32 and got.shape == (19,)
+        np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(
+        data.label_vector(Label(h=True, a=[0.5, -1.0])), np.array([1.0, 0.5, -1.0], np.float32)
+    )

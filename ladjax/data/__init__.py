@@ -22,7 +22,13 @@ from ladjax.data.types import (
     group_lengthscales,
     observation,
 )
-from ladjax.data.validate import check_array, validate_label, validate_observation
+from ladjax.data.validate import (
+    check_array,
+    label_vector,
+    observation_vector,
+    validate_label,
+    validate_observation,
+)
 from ladjax.data.window import Window, WindowState, window_init, window_push, windows_of
 
 __all__ = [
@@ -43,9 +49,11 @@ __all__ = [
     "feature_names",
     "features",
     "group_lengthscales",
+    "label_vector",
     "load_demonstrations",
     "mackey_glass",
     "observation",
+    "observation_vector",
     "pad_to",
     "save_demonstrations",
     "stack_demonstrations",
