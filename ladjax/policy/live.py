@@ -5,8 +5,9 @@ a CPU). :meth:`LADModel.step <ladjax.policy.LADModel>` passes the state's 26 arr
 observation's and label's five and the output's ten. A :class:`LiveModel` runs the same
 :func:`~ladjax.policy.step` on a :class:`PackedState` (the state's small leaves laid end to
 end in one buffer per dtype, its large ones as they are: 7 arrays at ``K_max = 10``), takes
-the observation and label as one host vector and returns the output as one: 8 arrays in and
-at most 4 out. Same programs, same numbers: the states and outputs are bit-identical to
+the observation and label as one host vector and returns the output as one. A learning call
+then takes 8 arrays and returns 8 (31 and 36 for ``LADModel.step``); an assisting call
+returns 4 (13). Same step, same numbers: the states and outputs are bit-identical to
 ``LADModel.step``'s.
 
 Use it where a host loop calls one step at a time with numpy data (a live robot, a
@@ -239,6 +240,8 @@ def live(model: LADModel | LADConfig | None = None, dtype=jnp.float32) -> LiveMo
     assist = jax.jit(
         functools.partial(_assist, config, layout), donate_argnums=0, compiler_options=opts
     )
+    # Undonated, so every output is a new buffer: neither side is invalidated by the other.
+    pack_copy, unpack_copy = jax.jit(layout.pack), jax.jit(layout.unpack)
     fields: list[dict] = []  # the output vector's layout, from the first step
 
     def pack(state: LADState) -> PackedState:
@@ -254,11 +257,10 @@ def live(model: LADModel | LADConfig | None = None, dtype=jnp.float32) -> LiveMo
                 f"state: expected an unbatched {dtype.name} LADState of this model's config "
                 f"(k_max={config.k_max}, capacity={config.capacity}, dim={config.dim})"
             )
-        copied = jax.tree_util.tree_map(lambda a: jnp.array(a, copy=True), state)
-        return jax.jit(layout.pack)(copied)
+        return pack_copy(state)
 
     def unpack(packed: PackedState) -> LADState:
-        return jax.jit(layout.unpack)(packed)
+        return unpack_copy(packed)
 
     def live_step(packed: PackedState, obs, label=None) -> tuple[PackedState, LiveOutput]:
         x = observation_vector(obs, dtype)
