@@ -9,7 +9,10 @@ Paper settings: d = 19, tau = 10, capacity 50, float32, Table 1 hyper-parameters
   and their SNGD/rebuild schedules fire every ``opt_interval`` labelled samples), learning
   with ``h = 1`` on the share of steps a Fig. 3a demonstration has (``learn_demo``, 20.8%:
   the regressor learns only there, the classifier at every step) and while assisting (no
-  label); p50/p90/p99/max over ``--calls`` calls. Targets (issue): p50 <= 1 ms and p99 <= 3 ms at K_max = 50,
+  label); p50/p90/p99/max over ``--calls`` calls. ``live_learn``, ``live_learn_demo`` and
+  ``live_assist`` time ``ladjax.policy.live(model).step`` on the same inputs (the packed
+  state, numpy in and out, reading ``command`` and ``assist``), alternating with ``step``
+  in blocks of 100 calls. Targets (issue): p50 <= 1 ms and p99 <= 3 ms at K_max = 50,
   p50 <= 0.5 ms at K_max = 10.
 - ``replay``: steps/s of ``ladjax.policy.replay`` (prequential, inside ``lax.scan``).
 - ``overhead`` (``--overhead``): where a call's time goes, in one process with the variants
@@ -139,11 +142,7 @@ def latency(
     obs, labels = _obs_stream(cfg, calls + 50)
     _, demo_labels = _obs_stream(cfg, calls + 50, seed=4, help_fraction=help_fraction)
     live = policy.live(model) if donate else None
-    packed = (
-        live.pack(jax.tree_util.tree_map(lambda a: jnp.array(a, copy=True), state))
-        if live
-        else None
-    )
+    packed = live.pack(state) if live else None  # a copy; both then see the same inputs
     # compile both programs of each
     for i in range(5):
         for lab in (labels[i], None):

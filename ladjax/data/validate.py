@@ -175,12 +175,12 @@ def validate_label(label, *, batch_shape: tuple[int, ...] | None = None) -> Labe
 
 
 def _host_vector(name: str, value, size: int | None, units: str, dtype) -> np.ndarray:
+    want = () if size is None else (size,)
     if value is None:
-        raise ValueError(f"{name}: missing (expected an array of shape ({size},) {units})")
+        raise ValueError(f"{name}: missing (expected an array of shape {want} {units})")
     arr = np.asarray(value)
     if arr.dtype.kind not in "biuf":
         raise TypeError(f"{name}: expected a real floating dtype {units}, got {arr.dtype}")
-    want = () if size is None else (size,)
     if arr.shape != want:
         raise ValueError(f"{name}: expected shape {want} {units}, got {arr.shape}")
     return arr.astype(dtype, copy=False).reshape(-1)

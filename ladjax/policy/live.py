@@ -36,7 +36,14 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from ladjax._compat import compiler_options
-from ladjax.data.types import AssistantState, EnvironmentState, Label, Observation, UserState
+from ladjax.data.types import (
+    N_LASER,
+    AssistantState,
+    EnvironmentState,
+    Label,
+    Observation,
+    UserState,
+)
 from ladjax.data.validate import label_vector, observation_vector
 from ladjax.mixture import Stacked
 from ladjax.policy.config import LADConfig
@@ -123,7 +130,7 @@ def _inputs(config: LADConfig, x: Float[Array, " n"]) -> tuple[Observation, Labe
     i = 4 + (2 if config.with_assistant else 0)
     obs = Observation(
         user=UserState(velocity=x[0:2], command=x[2:4]),
-        environment=EnvironmentState(laser=x[i : i + 15]),
+        environment=EnvironmentState(laser=x[i : i + N_LASER]),
         assistant=AssistantState(command=x[4:6]) if config.with_assistant else None,
     )
     if x.shape[0] == config.dim:
