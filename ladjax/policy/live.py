@@ -36,15 +36,16 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from ladjax._compat import compiler_options
-from ladjax.data.types import (
+from ladjax.data import (
     N_LASER,
     AssistantState,
     EnvironmentState,
     Label,
     Observation,
     UserState,
+    label_vector,
+    observation_vector,
 )
-from ladjax.data.validate import label_vector, observation_vector
 from ladjax.mixture import Stacked
 from ladjax.policy.config import LADConfig
 from ladjax.policy.model import LADModel, LADState, PolicyOutput, lad, step
@@ -82,7 +83,6 @@ class _Layout(NamedTuple):
 
     treedef: Any  # of LADState
     large: tuple[int, ...]  # leaf indices kept as they are
-    large_avals: tuple[jax.ShapeDtypeStruct, ...]
     small: Any  # the Stacked layout of the other leaves
 
     @classmethod
@@ -93,9 +93,10 @@ class _Layout(NamedTuple):
             for i, a in enumerate(leaves)
             if math.prod(a.shape) * np.dtype(a.dtype).itemsize >= SMALL_BYTES
         )
-        small = [jnp.zeros(a.shape, a.dtype) for i, a in enumerate(leaves) if i not in large]
-        avals = tuple(jax.ShapeDtypeStruct(leaves[i].shape, leaves[i].dtype) for i in large)
-        return cls(treedef, large, avals, Stacked.pack(tuple(small), lead=0).layout)
+        small = [a for i, a in enumerate(leaves) if i not in large]
+        # the layout only: packing abstract leaves allocates nothing
+        layout = jax.eval_shape(lambda *a: Stacked.pack(a, lead=0), *small).layout
+        return cls(treedef, large, layout)
 
     def pack(self, state: LADState) -> PackedState:
         leaves = jax.tree_util.tree_leaves(state)
