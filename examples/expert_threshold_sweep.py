@@ -3,7 +3,9 @@
 Records demonstrations on the Fig. 3a course in MJX (the scripted demonstrator), then trains
 one LAD model per w_gen value on all but the last demonstration and tests it on the last, all
 configurations at once in one vmapped ``ladjax.policy.sweep`` (one compile). Prints the
-table and plots experts grown and test AUC against w_gen.
+table, plots experts grown and test AUC against w_gen, and saves the trained model of the
+configuration with the best test AUC (``keep_states=True``, ``result.state(i)``), which
+``ladjax.policy.load_model`` reads back.
 
 With the unit-variance distance of DESIGN §3.4, ``d_k`` lies in ``[0, 2]`` and an expert whose
 basis vectors are spread out (mean similarity ``S_k / m_k^2`` small) is never farther than
@@ -45,7 +47,7 @@ def main() -> None:
 
     config = default_model(k_max=args.k_max)  # the reproduce command's model (Table 1 + l_U)
     params, values = policy.grid(config, dtype=jnp.float32, when_w_gen=args.w_gen)
-    result = policy.sweep(config, params, train, test, values=values)
+    result = policy.sweep(config, params, train, test, values=values, keep_states=True)
     print(result.table(sort_by=None, top=None))
 
     w = np.asarray(result.values["when_w_gen"])
@@ -53,6 +55,9 @@ def main() -> None:
     auc = np.asarray(result.metrics["auc_test"])
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    best = int(np.nanargmax(auc))
+    policy.save_model(out / "best_model.npz", config, result.state(best))
+    print(f"wrote {out / 'best_model.npz'} (w_gen {w[best]:g}, test AUC {auc[best]:.4f})")
     try:
         import matplotlib
 

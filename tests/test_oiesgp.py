@@ -15,6 +15,10 @@ from ladjax import data, kernels, sogp
 TAU, D = 3, 2
 
 
+# Behaviour in float32 (where users run) in the default suite; the float64 repeats are slow.
+_DTYPES = [pytest.param(jnp.float64, marks=pytest.mark.slow), jnp.float32]
+
+
 def _scan(update):
     return jax.jit(lambda s, xs, ys: jax.lax.scan(lambda c, xy: update(c, *xy), s, (xs, ys)))
 
@@ -213,7 +217,7 @@ def _nlpd(config, gp_state, xs, ys):
     return float(np.mean(0.5 * e**2 / v + 0.5 * np.log(2 * np.pi * v)))
 
 
-@pytest.mark.parametrize("dtype", [jnp.float64, jnp.float32])
+@pytest.mark.parametrize("dtype", _DTYPES)
 def test_feature_relevance_two_of_twelve_inputs(dtype):
     x, y = _relevance_stream()
     train, test = slice(0, 3000), slice(3000, None)
@@ -239,7 +243,7 @@ def _mg_rmse(model_update, state, windows, targets):
     return float(np.sqrt(np.mean(err**2))), info
 
 
-@pytest.mark.parametrize("dtype", [jnp.float64, jnp.float32])
+@pytest.mark.parametrize("dtype", _DTYPES)
 def test_mackey_glass_adaptation_recovers_from_mis_set_hyperparameters(dtype):
     """From mis-set initial values (sigma_f^2 and sigma_n^2 ten times too large), adaptation
     with the information-keeping rebuild beats the same values held fixed. (From Table 1's
@@ -265,7 +269,7 @@ def test_mackey_glass_adaptation_recovers_from_mis_set_hyperparameters(dtype):
     assert rmse_adapt < rmse_fixed
 
 
-@pytest.mark.parametrize("dtype", [jnp.float64, jnp.float32])
+@pytest.mark.parametrize("dtype", _DTYPES)
 def test_classification_adapts_to_a_shifted_boundary(dtype):
     r = np.random.default_rng(4)
     n = 2000

@@ -16,7 +16,6 @@ from conftest import compile_count
 
 from ladjax import data, mixture, policy
 from ladjax.data import EnvironmentState, Label, Observation, UserState
-from ladjax.policy.replay import _scan_demos
 
 SMALL = dict(capacity=12, k_max=4, tau=5)
 
@@ -316,24 +315,18 @@ def _sweep_case():
 def test_vmapped_sweep_equals_separate_runs():
     cfg, params, values, trains, test = _sweep_case()
     assert params.w_h.shape == (64,)
-    res = policy.sweep(cfg, params, trains, test, values=values)
-    # the final states of the batched scan equal those of 64 single replays
-    states = policy.batched_init(cfg, params)
-    assert states.n_labelled.shape == ()  # the schedule counter stays unbatched
-    fn = jax.jit(
-        lambda s, d: _scan_demos(policy.batched_step(cfg), s, d, True, cfg.tau, cfg.dim)[0]
-    )
-    batched = fn(states, trains)
+    res = policy.sweep(cfg, params, trains, test, values=values, keep_states=True)
+    # the trained states of the sweep equal those of 64 single replays
+    batched = res.states
+    assert batched.n_labelled.shape == ()  # the schedule counter stays unbatched
+    assert batched.when.active.shape == (64, cfg.k_max)
     for i in range(64):
         p = jax.tree_util.tree_map(lambda x, i=i: x[i], params)
         s, out = policy.replay(cfg, policy.init(cfg, p), trains)
         _, o2 = policy.replay(cfg, s, test, learn=False)
-        for a, b in zip(
-            jax.tree.leaves((s.when, s.how)),
-            jax.tree.leaves((batched.when, batched.how)),
-            strict=True,
-        ):
-            np.testing.assert_allclose(np.asarray(a), np.asarray(b)[i], rtol=1e-9, atol=1e-12)
+        for a, b in zip(jax.tree.leaves(s), jax.tree.leaves(res.state(i)), strict=True):
+            assert np.shape(a) == np.shape(b)
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-9, atol=1e-12)
         h_tr = trains.label.h.reshape(-1)
         want = {
             "auc_train": policy.auc(out.p_help.reshape(-1), h_tr),
@@ -343,6 +336,10 @@ def test_vmapped_sweep_equals_separate_runs():
         for k, v in want.items():
             np.testing.assert_allclose(res.metrics[k][i], np.asarray(v), rtol=1e-9, err_msg=k)
     assert res.n_configs == 64
+    with pytest.raises(IndexError, match="configuration 64 out of range"):
+        res.state(64)
+    with pytest.raises(ValueError, match="keep_states=True"):
+        policy.SweepResult(values={}, metrics=res.metrics).state(0)
     table = res.table(top=5)
     assert "auc_test" in table and len(table.splitlines()) == 6
 
@@ -358,10 +355,13 @@ def test_sweep_sharded_over_four_host_devices_equals_unsharded(tmp_path):
         assert len(jax.devices()) == 4, jax.devices()
         cfg, params, values, trains, test = _sweep_case()
         params = jax.tree_util.tree_map(lambda x: x[:30], params)  # not a multiple of 4
-        a = policy.sweep(cfg, params, trains, test, devices=jax.devices())
-        b = policy.sweep(cfg, params, trains, test, devices=jax.devices()[:1])
+        a = policy.sweep(cfg, params, trains, test, devices=jax.devices(), keep_states=True)
+        b = policy.sweep(cfg, params, trains, test, devices=jax.devices()[:1], keep_states=True)
         for k in a.metrics:
             np.testing.assert_allclose(a.metrics[k], b.metrics[k], rtol=1e-9, err_msg=k)
+        assert a.states.when.active.shape[0] == 30  # the padding configurations are dropped
+        for x, y in zip(jax.tree.leaves(a.states), jax.tree.leaves(b.states), strict=True):
+            np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-9, atol=1e-12)
         print("OK", a.n_configs)
         """
     )

@@ -52,13 +52,10 @@ def _assert_same(tree_state, tree_out, live, packed, live_out):
         np.testing.assert_array_equal(got, want, err_msg=field)
 
 
-@given(
-    kinds=st.lists(
-        st.sampled_from(["help", "no-help", "none", "nan-obs", "nan-label"]), max_size=24
-    ),
-    dtype=st.sampled_from([np.float32, np.float64]),
-)
-def test_live_step_is_bit_identical_to_the_model_step(kinds, dtype):
+_KINDS = st.lists(st.sampled_from(["help", "no-help", "none", "nan-obs", "nan-label"]), max_size=24)
+
+
+def _check_bit_identical(kinds, dtype):
     model, live = _models(dtype)
     state = model.init(model.params(dtype))
     packed = live.pack(state)
@@ -76,6 +73,18 @@ def test_live_step_is_bit_identical_to_the_model_step(kinds, dtype):
     assert live.step._cache_size() <= 2
 
 
+@given(kinds=_KINDS)
+def test_live_step_is_bit_identical_to_the_model_step(kinds):
+    _check_bit_identical(kinds, np.float32)
+
+
+@pytest.mark.slow  # compiles both models' programs again in float64 (about 40 s from cold)
+@given(kinds=_KINDS)
+def test_live_step_is_bit_identical_to_the_model_step_in_float64(kinds):
+    _check_bit_identical(kinds, np.float64)
+
+
+@pytest.mark.slow  # compiles a second pair of models (d = 21)
 def test_live_step_with_the_assistant_state_and_compiles_at_most_twice():
     model, live = _models(np.float32, with_assistant=True)
     state = model.init(model.params(np.float32))
@@ -108,6 +117,11 @@ def test_pack_copies_so_the_state_stays_valid_and_unpack_round_trips():
     round_trip = live.unpack(live.pack(again))
     assert jax.tree_util.tree_structure(round_trip) == jax.tree_util.tree_structure(again)
     jax.tree_util.tree_map(np.testing.assert_array_equal, round_trip, again)
+    n = live.step._cache_size()
+    packed = packed._replace()  # a new tuple of the same arrays: no retrace
+    packed, _ = live.step(packed, _obs(3), label)
+    packed, _ = live.step(packed, _obs(4))
+    assert live.step._cache_size() == n <= 2
     assert "PackedState(large=[" in repr(packed)
     assert "LiveOutput(p_help=" in repr(live.step(packed, _obs(2))[1])
 

@@ -96,8 +96,11 @@ def grid(
     return params, values
 
 
-def batched_init(config: LADConfig, params: LADParams) -> LADState:
-    """``C`` untrained models for batched ``params`` (window and counters unbatched)."""
+def _batched_init(config: LADConfig, params: LADParams) -> LADState:
+    """``C`` untrained models for batched ``params`` (window and counters unbatched).
+
+    ``batched_init`` is this function jitted, one program per config and shape (op by op it
+    would dispatch a few hundred small computations); a sweep traces it into its own program."""
     states = jax.vmap(functools.partial(init, config))(params)
     one = init(config, jax.tree_util.tree_map(lambda x: x[0], params))
     return states._replace(
@@ -107,6 +110,9 @@ def batched_init(config: LADConfig, params: LADParams) -> LADState:
         n_help=one.n_help,
         n_invalid=one.n_invalid,
     )
+
+
+batched_init = lazy_jit(_batched_init, static_argnames=("config",))
 
 
 def batched_step(config: LADConfig):
@@ -165,15 +171,21 @@ def _keep(out: PolicyOutput) -> PolicyOutput:
     return out._replace(command=zero, n_experts_when=zero, n_experts_how=zero, valid=zero)
 
 
-@lazy_jit(static_argnames=("config",))
-def _sweep(config: LADConfig, params: LADParams, train: Demonstration, test: Demonstration):
+@lazy_jit(static_argnames=("config", "keep_states"))
+def _sweep(
+    config: LADConfig,
+    params: LADParams,
+    train: Demonstration,
+    test: Demonstration,
+    keep_states: bool = False,
+):
     vstep = batched_step(config)
 
     def fn(s, obs, label):
         s, out = vstep(s, obs, label)
         return s, _keep(out)
 
-    states = batched_init(config, params)
+    states = _batched_init(config, params)
     states, out_train = _scan_demos(fn, states, train, True, config.tau, config.dim)
     tr = _score(out_train, train)
     result = {"auc_train": tr["auc"]}
@@ -183,7 +195,7 @@ def _sweep(config: LADConfig, params: LADParams, train: Demonstration, test: Dem
         result.update({f"{k}_test": v for k, v in te.items()})
     n_when, n_how = count_experts(states)
     result.update(experts_when=n_when, experts_how=n_how)
-    return result
+    return result, (states if keep_states else None)
 
 
 class SweepResult(NamedTuple):
@@ -196,10 +208,26 @@ class SweepResult(NamedTuple):
             ``nlpd_test`` (How-to-Help over test steps with ``h = 1``), ``loglik_test``
             (mean eq. 1 log-likelihood, nats/step), ``precision_test``/``recall_test`` of the
             assist decision against ``h``, ``experts_when``/``experts_how`` after training.
+        states: with ``sweep(..., keep_states=True)``, the ``C`` trained models as one
+            :class:`~ladjax.policy.LADState` laid out as :data:`STATE_AXES` (the
+            configuration axis leads the experts and ``w_h``; the window and counters are
+            shared); ``None`` otherwise. :meth:`state` takes one configuration's model out.
     """
 
     values: dict[str, np.ndarray]
     metrics: dict[str, np.ndarray]
+    states: LADState | None = None
+
+    def state(self, i: int) -> LADState:
+        """The trained model of configuration ``i``: an unbatched :class:`LADState` that
+        ``model.step``, :func:`~ladjax.policy.replay` and :func:`~ladjax.policy.save_model`
+        take (with the sweep's ``config``). Needs ``sweep(..., keep_states=True)``."""
+        if self.states is None:
+            raise ValueError("state: this sweep kept no states; run it with keep_states=True")
+        n = self.n_configs
+        if not -n <= i < n:
+            raise IndexError(f"state: configuration {i} out of range for {n} configurations")
+        return _take_config(self.states, i)
 
     @property
     def n_configs(self) -> int:
@@ -250,6 +278,15 @@ class SweepResult(NamedTuple):
                 f.write(",".join(str(r[k]).replace(",", " ") for k in keys) + "\n")
 
 
+def _take_config(states: LADState, i) -> LADState:
+    """Configuration ``i`` of states laid out as :data:`STATE_AXES`."""
+
+    def take(axis, sub):
+        return jax.tree_util.tree_map(lambda a: a if axis is None else a[i], sub)
+
+    return LADState(*(take(ax, sub) for ax, sub in zip(STATE_AXES, states, strict=True)))
+
+
 def _mesh(devices: Sequence[jax.Device] | None) -> Mesh:
     devices = list(jax.devices() if devices is None else devices)
     if not devices:
@@ -265,6 +302,7 @@ def sweep(
     *,
     values: Mapping[str, np.ndarray] | None = None,
     devices: Sequence[jax.Device] | None = None,
+    keep_states: bool = False,
 ) -> SweepResult:
     """Replay ``train`` (prequential) then ``test`` (predict only) through ``C`` models.
 
@@ -275,6 +313,11 @@ def sweep(
         test: optional test demonstrations, scored with the trained models.
         values: the swept settings for the table (from :func:`grid`).
         devices: devices to shard the ``C`` axis over (default all).
+        keep_states: also return the ``C`` trained models (``SweepResult.states``; pick one
+            with ``result.state(i)`` to save or run it). They stay on the devices, sharded
+            like the sweep: at ``K_max = 10`` in float32, 1.5 MB a configuration (2.3 MB
+            with a CPU's routing copy), so leave this off for sweeps of many thousands of
+            configurations unless they fit.
 
     Returns:
         A :class:`SweepResult` with one row per configuration.
@@ -301,6 +344,13 @@ def sweep(
     params = jax.device_put(params, shard)
     train = jax.device_put(train, rep)
     test = None if test is None else jax.device_put(test, rep)
-    out = _sweep(config, params, train, test)
+    out, states = _sweep(config, params, train, test, keep_states=bool(keep_states))
     got = {k: np.asarray(v)[:c] for k, v in out.items()}
-    return SweepResult(values=dict(values or {}), metrics=got)
+    if states is not None and padded != c:
+        states = LADState(
+            *(
+                sub if ax is None else jax.tree_util.tree_map(lambda a: a[:c], sub)
+                for ax, sub in zip(STATE_AXES, states, strict=True)
+            )
+        )
+    return SweepResult(values=dict(values or {}), metrics=got, states=states)
