@@ -99,8 +99,9 @@ def grid(
 def _batched_init(config: LADConfig, params: LADParams) -> LADState:
     """``C`` untrained models for batched ``params`` (window and counters unbatched).
 
-    ``batched_init`` is this function jitted, one program per config and shape (op by op it
-    would dispatch a few hundred small computations); a sweep traces it into its own program."""
+    ``batched_init`` is this function under a plain ``jax.jit`` (one program per config and
+    shape; op by op it would dispatch a few hundred small computations), so it also works
+    inside a user's own ``jit``; a sweep traces it into its own program."""
     states = jax.vmap(functools.partial(init, config))(params)
     one = init(config, jax.tree_util.tree_map(lambda x: x[0], params))
     return states._replace(
@@ -112,7 +113,7 @@ def _batched_init(config: LADConfig, params: LADParams) -> LADState:
     )
 
 
-batched_init = lazy_jit(_batched_init, static_argnames=("config",))
+batched_init = functools.wraps(_batched_init)(jax.jit(_batched_init, static_argnames=("config",)))
 
 
 def batched_step(config: LADConfig):
@@ -227,7 +228,7 @@ class SweepResult(NamedTuple):
         n = self.n_configs
         if not -n <= i < n:
             raise IndexError(f"state: configuration {i} out of range for {n} configurations")
-        return _take_config(self.states, i)
+        return _map_configs(lambda a: a[i], self.states)
 
     @property
     def n_configs(self) -> int:
@@ -278,13 +279,15 @@ class SweepResult(NamedTuple):
                 f.write(",".join(str(r[k]).replace(",", " ") for k in keys) + "\n")
 
 
-def _take_config(states: LADState, i) -> LADState:
-    """Configuration ``i`` of states laid out as :data:`STATE_AXES`."""
-
-    def take(axis, sub):
-        return jax.tree_util.tree_map(lambda a: a if axis is None else a[i], sub)
-
-    return LADState(*(take(ax, sub) for ax, sub in zip(STATE_AXES, states, strict=True)))
+def _map_configs(fn, states: LADState) -> LADState:
+    """``fn`` applied to the leaves of ``states`` that carry the configuration axis
+    (:data:`STATE_AXES`); the shared leaves are kept as they are."""
+    return LADState(
+        *(
+            sub if axis is None else jax.tree_util.tree_map(fn, sub)
+            for axis, sub in zip(STATE_AXES, states, strict=True)
+        )
+    )
 
 
 def _mesh(devices: Sequence[jax.Device] | None) -> Mesh:
@@ -347,10 +350,5 @@ def sweep(
     out, states = _sweep(config, params, train, test, keep_states=bool(keep_states))
     got = {k: np.asarray(v)[:c] for k, v in out.items()}
     if states is not None and padded != c:
-        states = LADState(
-            *(
-                sub if ax is None else jax.tree_util.tree_map(lambda a: a[:c], sub)
-                for ax, sub in zip(STATE_AXES, states, strict=True)
-            )
-        )
+        states = _map_configs(lambda a: a[:c], states)
     return SweepResult(values=dict(values or {}), metrics=got, states=states)
