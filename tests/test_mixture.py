@@ -66,8 +66,8 @@ def test_kmax_one_equals_the_single_learner(kind, rng):
     if kind == "oiesgp":  # the hyper-parameters did adapt, so the rebuild path was exercised
         assert int(single.opt.n_steps) > 0
 
-    p_mix = jax.vmap(ome.predict, in_axes=(None, 0))(mstate, xq)
-    p_one = jax.vmap(learner.predict, in_axes=(None, 0))(single, xq)
+    p_mix = jax.jit(jax.vmap(ome.predict, in_axes=(None, 0)))(mstate, xq)
+    p_one = jax.jit(jax.vmap(learner.predict, in_axes=(None, 0)))(single, xq)
     np.testing.assert_allclose(p_mix.mean, p_one.mean, rtol=0, atol=1e-12)
     np.testing.assert_allclose(p_mix.var, p_one.var, rtol=0, atol=1e-12)
 
@@ -107,9 +107,10 @@ def test_distance_uses_the_unit_variance_kernel():
     learner = sogp.regressor(capacity=5, tau=tau, dim=dim)
     params = learner.params(lengthscale=ell, amplitude=0.05, noise=0.01, rho=rho)
     ome = mixture.mixture(learner, k_max=4)
+    route = jax.jit(ome.route)  # one compile, instead of the update op by op
     s = ome.init(params, w_gen=0.3)
-    s, _ = ome.update(s, jnp.zeros((tau, dim)), 0.0)
-    _, d = ome.route(s, jnp.full((tau, dim), 10.0))
+    s, _ = jax.jit(ome.update)(s, jnp.zeros((tau, dim)), 0.0)
+    _, d = route(s, jnp.full((tau, dim), 10.0))
     # Far away: kappa ~ 0, one BV: d = 1 - 0 + 1/1 = 2.
     np.testing.assert_allclose(d[0], 2.0, atol=1e-12)
     assert np.all(np.isinf(np.asarray(d[1:])))
@@ -118,7 +119,7 @@ def test_distance_uses_the_unit_variance_kernel():
     kappa = 1.0
     for _ in range(tau):
         kappa = np.exp(-0.5 * (u / ell) ** 2 + (kappa - 1.0) / rho)
-    _, d = ome.route(s, jnp.full((tau, dim), u))
+    _, d = route(s, jnp.full((tau, dim), u))
     np.testing.assert_allclose(d[0], 2.0 - 2.0 * kappa, rtol=1e-12)
 
 
@@ -369,12 +370,13 @@ def test_routing_and_update_compile_once(rng):
 def test_non_finite_sample_is_skipped_and_spawns_nothing():
     learner = sogp.regressor(capacity=5, tau=2, dim=1)
     ome = mixture.mixture(learner, k_max=3)
+    update = jax.jit(ome.update)
     s = ome.init(learner.params(lengthscale=1.0, amplitude=0.2, noise=0.05))
-    s, info = ome.update(s, jnp.full((2, 1), jnp.nan), 0.0)
+    s, info = update(s, jnp.full((2, 1), jnp.nan), 0.0)
     assert int(info.expert) == -1 and not bool(info.spawned) and int(s.active.sum()) == 0
-    s, info = ome.update(s, jnp.zeros((2, 1)), 1.0)
+    s, info = update(s, jnp.zeros((2, 1)), 1.0)
     assert bool(info.spawned)
-    s, info = ome.update(s, jnp.full((2, 1), 50.0), jnp.inf)  # far, but non-finite target
+    s, info = update(s, jnp.full((2, 1), 50.0), jnp.inf)  # far, but non-finite target
     assert not bool(info.spawned) and int(s.active.sum()) == 1
     assert int(s.experts.n_skipped[0]) == 1
     assert np.all(np.isfinite(np.asarray(s.bv_sum)))
@@ -497,7 +499,7 @@ def test_float32_stream_stays_finite_and_consistent(rng):
     assert state.bv_sum.dtype == jnp.float32
     assert np.all(np.isfinite(np.asarray(infos.distances)[np.asarray(infos.distances) < np.inf]))
     np.testing.assert_allclose(state.bv_sum, ome.bv_sums(state), rtol=1e-4, atol=1e-4)
-    pred = jax.vmap(ome.predict, in_axes=(None, 0))(state, xs[:20])
+    pred = jax.jit(jax.vmap(ome.predict, in_axes=(None, 0)))(state, xs[:20])
     assert np.all(np.isfinite(np.asarray(pred.mean))) and np.all(np.asarray(pred.var) > 0)
 
 
