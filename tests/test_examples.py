@@ -15,6 +15,19 @@ EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
 # script -> extra arguments that keep the run short (the script's own defaults otherwise)
 SMALL = {
+    "confidence_gate_closed_loop.py": [
+        "--gates",
+        "none",
+        "0.7",
+        "--demos",
+        "2",
+        "--permutations",
+        "2",
+        "--laps",
+        "2",
+        "--out",
+        "{tmp}/gate",
+    ],
     "expert_threshold_sweep.py": [
         "--demos",
         "2",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
 import subprocess
 import sys
@@ -183,8 +184,13 @@ def test_step_compiles_with_ladjax_xla_options():
     label = Label(h=np.True_, a=np.ones(2, np.float32))  # the learning step has reductions
     hlo = model.step.jitted.lower(state, _obs(0), label).compile().as_text()
     assert "__ynn_fusion" not in hlo
-    plain = jax.jit(lambda s, o, y: policy.step(model.config, s, o, y)).lower(state, _obs(0), label)
-    assert "__ynn_fusion" in plain.compile().as_text()  # so the check above can fail
+    # So that the check above can fail: on this jaxlib a batched product (the kind the
+    # step holds) does get a YNNPACK fusion by default, and none with the options. A small
+    # program shows it; the whole step compiled a second time would cost about 20 s.
+    x = jnp.ones((3, 12, 19), jnp.float32)
+    plain = jax.jit(lambda x: jnp.einsum("kij,kmj->kim", x, x).sum(-1)).lower(x)
+    assert "__ynn_fusion" in plain.compile().as_text()
+    assert "__ynn_fusion" not in plain.compile(compiler_options()).as_text()
 
 
 @pytest.mark.parametrize(
@@ -295,6 +301,9 @@ def test_synthetic_assistance_task_auc_and_rmse_after_one_pass():
 # ---------------------------------------------------------------------------------------------
 # Sweeps
 # ---------------------------------------------------------------------------------------------
+N_SWEEP = 62  # not a multiple of the sharded test's 4 devices: padding is exercised
+
+
 def _sweep_case():
     train, _ = data.assistance_task(150, seed=3)
     test, _ = data.assistance_task(80, seed=4)
@@ -309,18 +318,27 @@ def _sweep_case():
         how_amplitude=[0.02, 0.05],
         eps=[1e-3, 1e-2],
     )
+    params = jax.tree_util.tree_map(lambda x: x[:N_SWEEP], params)
+    values = {k: v[:N_SWEEP] for k, v in values.items()}
     return cfg, params, values, trains, test
 
 
-def test_vmapped_sweep_equals_separate_runs():
+@functools.cache
+def _one_device_sweep():
+    """The single-device sweep both sweep tests check (run once per process)."""
     cfg, params, values, trains, test = _sweep_case()
-    assert params.w_h.shape == (64,)
     res = policy.sweep(cfg, params, trains, test, values=values, keep_states=True)
-    # the trained states of the sweep equal those of 64 single replays
+    return cfg, params, trains, test, res
+
+
+def test_vmapped_sweep_equals_separate_runs():
+    cfg, params, trains, test, res = _one_device_sweep()
+    assert params.w_h.shape == (N_SWEEP,)
+    # the trained states of the sweep equal those of the single replays
     batched = res.states
     assert batched.n_labelled.shape == ()  # the schedule counter stays unbatched
-    assert batched.when.active.shape == (64, cfg.k_max)
-    for i in range(64):
+    assert batched.when.active.shape == (N_SWEEP, cfg.k_max)
+    for i in range(N_SWEEP):
         p = jax.tree_util.tree_map(lambda x, i=i: x[i], params)
         s, out = policy.replay(cfg, policy.init(cfg, p), trains)
         _, o2 = policy.replay(cfg, s, test, learn=False)
@@ -335,9 +353,9 @@ def test_vmapped_sweep_equals_separate_runs():
         }
         for k, v in want.items():
             np.testing.assert_allclose(res.metrics[k][i], np.asarray(v), rtol=1e-9, err_msg=k)
-    assert res.n_configs == 64
-    with pytest.raises(IndexError, match="configuration 64 out of range"):
-        res.state(64)
+    assert res.n_configs == N_SWEEP
+    with pytest.raises(IndexError, match=f"configuration {N_SWEEP} out of range"):
+        res.state(N_SWEEP)
     with pytest.raises(ValueError, match="keep_states=True"):
         policy.SweepResult(values={}, metrics=res.metrics).state(0)
     table = res.table(top=5)
@@ -345,8 +363,14 @@ def test_vmapped_sweep_equals_separate_runs():
 
 
 def test_sweep_sharded_over_four_host_devices_equals_unsharded(tmp_path):
+    # The single-device reference comes from this process (the previous test's sweep), so
+    # the subprocess compiles only the sharded program.
+    *_, ref = _one_device_sweep()
+    expected = tmp_path / "expected.npz"
+    leaves = {f"s{i}": np.asarray(x) for i, x in enumerate(jax.tree.leaves(ref.states))}
+    np.savez(expected, **leaves, **{f"m_{k}": np.asarray(v) for k, v in ref.metrics.items()})
     script = textwrap.dedent(
-        """
+        f"""
         import jax, numpy as np
         jax.config.update("jax_enable_x64", True)
         import sys; sys.path.insert(0, "tests")
@@ -354,14 +378,18 @@ def test_sweep_sharded_over_four_host_devices_equals_unsharded(tmp_path):
         from ladjax import policy
         assert len(jax.devices()) == 4, jax.devices()
         cfg, params, values, trains, test = _sweep_case()
-        params = jax.tree_util.tree_map(lambda x: x[:30], params)  # not a multiple of 4
         a = policy.sweep(cfg, params, trains, test, devices=jax.devices(), keep_states=True)
-        b = policy.sweep(cfg, params, trains, test, devices=jax.devices()[:1], keep_states=True)
+        b = np.load({str(expected)!r})
+        assert set(a.metrics) == {{k[2:] for k in b.files if k.startswith("m_")}}
         for k in a.metrics:
-            np.testing.assert_allclose(a.metrics[k], b.metrics[k], rtol=1e-9, err_msg=k)
-        assert a.states.when.active.shape[0] == 30  # the padding configurations are dropped
-        for x, y in zip(jax.tree.leaves(a.states), jax.tree.leaves(b.states), strict=True):
-            np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-9, atol=1e-12)
+            np.testing.assert_allclose(a.metrics[k], b["m_" + k], rtol=1e-9, err_msg=k)
+        assert a.states.when.active.shape[0] == {N_SWEEP}  # padding configurations dropped
+        leaves = jax.tree.leaves(a.states)
+        assert len(leaves) == len([k for k in b.files if k.startswith("s")])
+        for i, x in enumerate(leaves):
+            y = b[f"s{{i}}"]
+            assert np.shape(x) == y.shape, (i, np.shape(x), y.shape)
+            np.testing.assert_allclose(np.asarray(x), y, rtol=1e-9, atol=1e-12)
         print("OK", a.n_configs)
         """
     )
@@ -371,7 +399,7 @@ def test_sweep_sharded_over_four_host_devices_equals_unsharded(tmp_path):
         [sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=900
     )
     assert r.returncode == 0, r.stderr[-3000:]
-    assert "OK 30" in r.stdout
+    assert f"OK {N_SWEEP}" in r.stdout
 
 
 def test_sweep_rejects_unbatched_params():

@@ -136,12 +136,14 @@ def test_reproduce_command_tiny_run_writes_results_and_figures(tmp_path):
     out = tmp_path / "rep"
     args = ["reproduce", "--quick", "--demos", "3", "--permutations", "2", "--laps", "3"]
     args += ["--seconds", "30", "--k-max", "3", "--capacity", "8", "--no-adapt", "-o", str(out)]
+    args += ["--assist-max-var", "0.9"]
     r = CliRunner().invoke(main, args)
     assert r.exit_code == 0, r.output
     assert "paper" in r.output and "When: AUC, test phase (mixture)" in r.output
     s = json.loads((out / "fig3a_results.json").read_text())
 
     assert s["course"] == "fig3a" and s["config"]["n_demos"] == 3
+    assert s["config"]["model"]["assist_max_var"] == 0.9
     assert len(s["permutations"]) == 2 and all(sorted(p) == [0, 1, 2] for p in s["permutations"])
     demo = s["demonstrations"]
     assert demo["n"] == 3 and all(h > 0 for h in demo["help_steps"]), "R1 reached in 30 s"

@@ -54,6 +54,13 @@ import click
     help="How-to-Help initial length-scale of the user features [1.0; Table 1: 0.1].",
 )
 @click.option(
+    "--assist-max-var",
+    type=click.FloatRange(min=0.0, max=1.0, min_open=True),
+    default=None,
+    help="Confidence gate (not in the paper; off): the model assists only where V[f] < this "
+    "fraction of the How-to-Help sigma_f^2.",
+)
+@click.option(
     "--single/--no-single",
     default=True,
     show_default=True,
@@ -76,6 +83,7 @@ def command(
     adapt,
     rebuild,
     how_l_user,
+    assist_max_var,
     single,
     seed,
     output,
@@ -116,6 +124,8 @@ def command(
         model["rebuild"] = rebuild
     if how_l_user is not None:
         model["how_l_user"] = how_l_user
+    if assist_max_var is not None:
+        model["assist_max_var"] = assist_max_var
     try:
         cfg = base.replace(model=base.model.replace(**model), **changes)
     except (TypeError, ValueError) as err:

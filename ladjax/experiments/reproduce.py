@@ -34,7 +34,7 @@ import math
 import os
 import platform
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 import jax
@@ -329,6 +329,18 @@ def _fresh(cfg: LADConfig):
     return init(cfg, cfg.params(jnp.float32))
 
 
+def permutation_orders(n_demos: int, n_permutations: int, seed: int) -> list[np.ndarray]:
+    """The protocol's random orders of the demonstrations (``n_permutations`` of ``(N,)``)."""
+    rng = np.random.default_rng(seed)
+    return [rng.permutation(n_demos) for _ in range(n_permutations)]
+
+
+def first_demonstration_models(cfg: LADConfig, demos, orders) -> list:
+    """The closed loop's models: for each order, a fresh float32 model after learning its
+    first demonstration (what :func:`run_permutation` hands back as ``first_state``)."""
+    return [replay(cfg, _fresh(cfg), demos[int(order[0])], learn=True)[0] for order in orders]
+
+
 def _score_demo(out, demo) -> tuple[float, np.ndarray]:
     """``(AUC of p(h), (linear, angular) RMSE over h = 1)`` of one demonstration's outputs."""
     m = np.asarray(demo.mask)
@@ -457,18 +469,32 @@ def _stack_states(states, n: int, cfg: LADConfig):
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *pick)
 
 
-def closed_loop(env, cfg: LADConfig, models, n_laps: int, n_steps: int, seed: int, bar=None):
+def closed_loop(
+    env,
+    cfg: LADConfig,
+    models,
+    n_laps: int,
+    n_steps: int,
+    seed: int,
+    bar=None,
+    conditions: Sequence[str] = CONDITIONS,
+):
     """Lap times of the four conditions; the ``model`` condition drives with the learned step.
 
     Returns ``{condition: rollout info}`` with lap times [s], collisions, assistance steps
     and, for the figures, poses, the assistance flag, the zone and the mask of every step.
+    ``conditions`` picks some of :data:`CONDITIONS`; each keeps its own random drivers.
     """
+    unknown = set(conditions) - set(CONDITIONS)
+    if unknown:
+        raise ValueError(f"conditions: expected some of {CONDITIONS}, got {sorted(unknown)}")
     from ladjax.sim import batched_rollout, lap_times, randomized_params, to_demonstration
 
     bar = bar or _NoBar()
     out = {}
     hook = _assist_hook(cfg)
-    for c, cond in enumerate(CONDITIONS):
+    for cond in conditions:
+        c = CONDITIONS.index(cond)
         sim_cond = "impaired" if cond == "model" else cond
         params = randomized_params(jax.random.key(seed + 1 + c), n_laps, sim_cond)
         if cond == "model":
@@ -631,8 +657,7 @@ def run_reproduce(
     timing["demonstrations_s"] = time.perf_counter() - t0
 
     # 2. permutations ----------------------------------------------------------------------
-    rng = np.random.default_rng(cfg.seed)
-    orders = [rng.permutation(cfg.n_demos) for _ in range(cfg.n_permutations)]
+    orders = permutation_orders(cfg.n_demos, cfg.n_permutations, cfg.seed)
     models = {"mixture": cfg.model}
     if cfg.single_expert:
         models["single"] = cfg.model.replace(k_max=1)

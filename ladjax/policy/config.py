@@ -111,7 +111,9 @@ class LADConfig:
             where the How-to-Help latent variance ``V[f(x)]`` is below this fraction of the
             regressor's prior ``sigma_f^2`` (``how.amplitude``). Near the edge of the data the
             probit ``p`` can sit a hair above 0.5 while the action has shrunk to zero; the
-            paper's rule then takes over with a stop. ``0.5`` is a reasonable gate.
+            paper's rule then takes over with a stop. How strict to be depends on the data:
+            in the Fig. 3a closed loop (models after one demonstration) ``0.5`` also cut the
+            takeovers off mid-turn, while ``0.7`` kept them (README, Results).
     """
 
     capacity: int = 50
