@@ -454,11 +454,14 @@ def test_save_load_round_trip_in_a_fresh_process(tmp_path):
 
 def test_model_without_routing_copy_replays_alike_and_round_trips(tmp_path):
     cfg_d, state_d = _trained()  # the default: decided by the backend
-    cfg = dataclasses.replace(cfg_d, route_copy=True)
-    cfg_n = dataclasses.replace(cfg_d, route_copy=False)
+    has_copy = bool(mixture.default_route_copy())
+    cfg_o = dataclasses.replace(cfg_d, route_copy=not has_copy)  # the other layout
     demo, _ = data.assistance_task(120, seed=2)
-    state_n, out_n = policy.replay(cfg_n, policy.init(cfg_n, cfg_n.params(jnp.float32)), demo)
-    state, out = policy.replay(cfg, policy.init(cfg, cfg.params(jnp.float32)), demo)
+    # the default layout's replay is _trained's own program (no second compile)
+    run_d = policy.replay(cfg_d, policy.init(cfg_d, cfg_d.params(jnp.float32)), demo)
+    run_o = policy.replay(cfg_o, policy.init(cfg_o, cfg_o.params(jnp.float32)), demo)
+    (state, out), (state_n, out_n) = (run_d, run_o) if has_copy else (run_o, run_d)
+    cfg_n = cfg_o if has_copy else cfg_d
     assert state_n.when.route_basis.shape[-1] == 0 and state.when.route_basis.shape[-1] > 0
     np.testing.assert_array_equal(out_n.assist, out.assist)
     np.testing.assert_allclose(out_n.p_help, out.p_help, rtol=1e-5, atol=1e-6)
