@@ -66,24 +66,43 @@ def dense_objective(model, state, theta, x, y):
 
 
 def _fd(f, theta, h=1e-6):
-    out = []
-    for i in range(theta.size):
-        e = jnp.zeros_like(theta).at[i].set(h)
-        out.append((f(theta + e) - f(theta - e)) / (2 * h))
-    return np.array(out)
+    """Central differences of ``f`` along every axis of ``theta``, all in one ``vmap``."""
+    e = h * jnp.eye(theta.size, dtype=theta.dtype)
+    return (jax.vmap(f)(theta + e) - jax.vmap(f)(theta - e)) / (2 * h)
+
+
+_GRADIENTS = {}
+
+
+def _gradients(kind):
+    """Jitted ``(ours, dense, finite differences)`` of one model's objective (one compile per
+    kind for all the examples: op by op they cost about 1 s an example)."""
+    if kind not in _GRADIENTS:
+        model = REG if kind == "reg" else CLS
+
+        def ours(state, th, x, y):
+            return jax.grad(lambda t: model.objective(state, t, x, y))(th)
+
+        def dense(state, th, x, y):
+            return jax.grad(lambda t: dense_objective(model, state, t, x, y))(th)
+
+        def fd(state, th, x, y):
+            return _fd(lambda t: model.objective(state, t, x, y), th)
+
+        _GRADIENTS[kind] = (jax.jit(ours), jax.jit(dense), jax.jit(fd))
+    return _GRADIENTS[kind]
 
 
 @given(st.integers(0, 2**31 - 1), st.sampled_from(["reg", "cls"]))
 def test_gradient_equals_dense_formula_and_finite_differences(seed, kind):
-    model, state, r = _state(kind, seed)
+    _, state, r = _state(kind, seed)
     x = jnp.asarray(r.normal(size=(TAU, D)))
     y = jnp.array([1.0]) if kind == "cls" else jnp.array([float(r.normal())])
     theta = jax.flatten_util.ravel_pytree((state.gp.params.kernel, state.gp.params.log_noise))[0]
-    ours = jax.grad(lambda th: model.objective(state, th, x, y))(theta)
-    dense = jax.grad(lambda th: dense_objective(model, state, th, x, y))(theta)
-    np.testing.assert_allclose(ours, dense, rtol=1e-8, atol=1e-10)
-    fd = _fd(lambda th: model.objective(state, th, x, y), theta)
-    np.testing.assert_allclose(ours, fd, rtol=1e-5, atol=1e-8)
+    grad_ours, grad_dense, fd = _gradients(kind)
+    ours = grad_ours(state, theta, x, y)
+    np.testing.assert_allclose(ours, grad_dense(state, theta, x, y), rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(ours, fd(state, theta, x, y), rtol=1e-5, atol=1e-8)
 
 
 def test_variance_gradient_has_the_plus_sign():
