@@ -15,9 +15,12 @@ from ladjax.experiments.reproduce import (
     CONDITIONS,
     HOW_L_USER,
     ReproduceConfig,
+    closed_loop,
     compute_checks,
+    default_model,
     ks_2samp,
     onset_attribution,
+    permutation_orders,
     to_jsonable,
     zone_attribution,
 )
@@ -236,3 +239,12 @@ def test_onset_attribution_measures_where_each_lap_starts_helping():
     o = onset_attribution(course, assist, progress, mask)
     assert o["zones"]["R1"]["onset_m"]["values"] == pytest.approx([0.5, -0.5, 1.0, 1.0])
     assert o["onset_m"]["median"] == pytest.approx(0.5) and o["early_laps"] == 2
+
+
+def test_closed_loop_rejects_unknown_conditions_and_orders_are_the_protocols():
+    with pytest.raises(ValueError, match=r"conditions: expected some of .*'replay'"):
+        closed_loop(None, default_model(), [], 1, 1, 0, conditions=("model", "replay"))
+    a, b = permutation_orders(5, 3, 7), permutation_orders(5, 3, 7)
+    assert len(a) == 3 and all(sorted(o) == list(range(5)) for o in a)
+    assert all((x == y).all() for x, y in zip(a, b, strict=True))
+    assert any((x != y).any() for x, y in zip(a, permutation_orders(5, 3, 8), strict=True))
