@@ -239,7 +239,7 @@ def test_bv_sum_recomputed_after_oiesgp_rebuilds(rng):
     # The kernel parameters moved, so a stale S would differ from the recomputed one.
     ls = np.asarray(state.experts.gp.params.kernel.log_lengthscale)
     assert np.any(np.abs(ls[np.asarray(state.active)] - np.log(1.0)) > 1e-6)
-    np.testing.assert_allclose(state.bv_sum, ome.bv_sums(state), rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(state.bv_sum, jax.jit(ome.bv_sums)(state), rtol=1e-10, atol=1e-10)
     assert_routing_in_step(ome, state)
 
 
@@ -410,21 +410,22 @@ def test_wta_uses_the_nearest_expert_and_precision_combines(rng):
     state, _ = scan_updates(wta, wta.init(params, w_gen=0.3), xs, ys)
     assert int(state.active.sum()) >= 2
     xq = jnp.asarray([[[-0.5]], [[4.5]]])
+    route, predict, wta_predict = jax.jit(wta.route), jax.jit(learner.predict), jax.jit(wta.predict)
     for x in xq:
-        k, _ = wta.route(state, x)
+        k, _ = route(state, x)
         winner = jax.tree_util.tree_map(lambda a, k=k: a[k], state.experts)
-        expected = learner.predict(winner, x)
-        got = wta.predict(state, x)
+        expected = predict(winner, x)
+        got = wta_predict(state, x)
         np.testing.assert_allclose(got.mean, expected.mean, atol=1e-14)
-    np.testing.assert_allclose(wta.predict(state, xq[0]).mean, [1.0], atol=0.05)
-    np.testing.assert_allclose(wta.predict(state, xq[1]).mean, [-1.0], atol=0.05)
+    np.testing.assert_allclose(wta_predict(state, xq[0]).mean, [1.0], atol=0.05)
+    np.testing.assert_allclose(wta_predict(state, xq[1]).mean, [-1.0], atol=0.05)
 
     prec = mixture.mixture(learner, k_max=5, combine="precision")
-    preds = jax.vmap(learner.predict, in_axes=(0, None))(state.experts, xq[0])
+    preds = jax.jit(jax.vmap(learner.predict, in_axes=(0, None)))(state.experts, xq[0])
     act = np.asarray(state.active)
     w = 1.0 / np.asarray(preds.var)[act]
     want = np.sum(w * np.asarray(preds.mean)[act, 0]) / np.sum(w)
-    got = prec.predict(state, xq[0])
+    got = jax.jit(prec.predict)(state, xq[0])
     np.testing.assert_allclose(got.mean, [want], rtol=1e-12)
     np.testing.assert_allclose(got.var, 1.0 / np.sum(w), rtol=1e-12)
     # Combining confident experts is at least as certain as the best one.
@@ -498,7 +499,7 @@ def test_float32_stream_stays_finite_and_consistent(rng):
     state, infos = scan_updates(ome, ome.init(params, w_gen=0.3), xs, ys)
     assert state.bv_sum.dtype == jnp.float32
     assert np.all(np.isfinite(np.asarray(infos.distances)[np.asarray(infos.distances) < np.inf]))
-    np.testing.assert_allclose(state.bv_sum, ome.bv_sums(state), rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(state.bv_sum, jax.jit(ome.bv_sums)(state), rtol=1e-4, atol=1e-4)
     pred = jax.jit(jax.vmap(ome.predict, in_axes=(None, 0)))(state, xs[:20])
     assert np.all(np.isfinite(np.asarray(pred.mean))) and np.all(np.asarray(pred.var) > 0)
 
