@@ -45,7 +45,8 @@ def compiler_options() -> dict[str, str]:
 
 def lazy_jit(fun=None, **jit_kwargs):
     """``jax.jit(fun, **jit_kwargs, compiler_options=compiler_options())``, built on the first
-    call (a decorator, usable as ``@lazy_jit`` or ``@lazy_jit(static_argnames=...)``)."""
+    call (a decorator, usable as ``@lazy_jit`` or ``@lazy_jit(static_argnames=...)``).
+    ``wrapped.jitted()`` returns the ``jax.jit`` object (to lower it or count compiles)."""
     if fun is None:
         return functools.partial(lazy_jit, **jit_kwargs)
 
@@ -57,4 +58,5 @@ def lazy_jit(fun=None, **jit_kwargs):
     def call(*args, **kwargs):
         return jitted()(*args, **kwargs)
 
+    call.jitted = jitted
     return call

@@ -533,3 +533,37 @@ def test_confidence_gate_stops_takeovers_at_the_edge_of_the_data():
     np.testing.assert_array_equal(outs[0.5].command, edge.user.command)
     with pytest.raises(ValueError, match="assist_max_var"):
         policy.LADConfig(assist_max_var=2.0)
+
+
+def test_replay_pads_lengths_to_a_bucket_and_gives_the_unpadded_results():
+    """Demonstrations of 37 and 50 steps run one compiled program (both pad to 64 steps), and
+    states and outputs equal those of a replay compiled for the exact length, bit for bit."""
+    from ladjax.policy.replay import _replay
+
+    assert [policy.bucket_length(n) for n in (0, 1, 64, 65, 300, 1024, 1025)] == [
+        64,
+        64,
+        64,
+        128,
+        512,
+        1024,
+        2048,
+    ]
+    cfg = policy.LADConfig(**SMALL)
+    fresh = policy.init(cfg, cfg.params(jnp.float32))
+    long_demo, _ = data.assistance_task(50, seed=4)
+    short = jax.tree.map(lambda x: x[:37], long_demo)
+    before = compile_count(_replay.jitted())
+    padded = [policy.replay(cfg, fresh, d) for d in (short, long_demo)]
+    assert compile_count(_replay.jitted()) == before + 1
+    exact = policy.replay(cfg, fresh, short, bucket=False)
+    assert padded[0][1].p_help.shape == (37,)
+    for a, b in zip(jax.tree.leaves(padded[0]), jax.tree.leaves(exact), strict=True):
+        np.testing.assert_array_equal(a, b)
+    # a batch (N, T) is padded along T only, and test mode too
+    both = jax.tree.map(lambda *xs: jnp.stack(xs), short, jax.tree.map(lambda x: x[13:], long_demo))
+    _, out_b = policy.replay(cfg, padded[1][0], both, learn=False)
+    _, out_e = policy.replay(cfg, padded[1][0], both, learn=False, bucket=False)
+    assert out_b.action.shape == (2, 37, 2)
+    for a, b in zip(jax.tree.leaves(out_b), jax.tree.leaves(out_e), strict=True):
+        np.testing.assert_array_equal(a, b)

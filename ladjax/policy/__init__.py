@@ -37,7 +37,7 @@ from ladjax.policy.model import (
     predict,
     step,
 )
-from ladjax.policy.replay import replay
+from ladjax.policy.replay import bucket_length, replay
 from ladjax.policy.sweeps import SweepResult, batched_init, batched_step, grid, sweep
 
 __all__ = [
@@ -55,6 +55,7 @@ __all__ = [
     "auc",
     "batched_init",
     "batched_step",
+    "bucket_length",
     "config_from_dict",
     "config_to_dict",
     "count_experts",

@@ -6,13 +6,20 @@ demonstrations (a leading batch axis on the :class:`~ladjax.data.Demonstration`)
 one after another into the same model, with the window buffer emptied at the start of each
 (a demonstration is a new drive). Padded steps (``mask == False``) leave the state unchanged
 and output zeros (``valid`` is ``False``).
+
+The compiled program depends on the demonstration's shape. So that recordings of different
+lengths share one program, :func:`replay` pads ``T`` up to :func:`bucket_length` (the next
+power of two, at least 64) with masked steps, which cost a skipped branch each, and cuts
+the outputs back to ``T``: states and outputs are those of the unpadded replay, bit for bit.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import jax
+import jax.numpy as jnp
 
 from ladjax._branch import cond_or_keep
 from ladjax._compat import lazy_jit
@@ -33,6 +40,34 @@ def _as_batch(demo: Demonstration) -> Demonstration:
     if not demo.batch_shape:
         demo = jax.tree_util.tree_map(lambda x: x[None], demo)
     return demo
+
+
+def bucket_length(n_steps: int, minimum: int = 64) -> int:
+    """The padded length :func:`replay` compiles for a demonstration of ``n_steps`` steps:
+    the next power of two, and at least ``minimum``."""
+    if n_steps < 0:
+        raise ValueError(f"n_steps: expected a count of steps >= 0, got {n_steps}")
+    return max(int(minimum), 1 << max(int(n_steps) - 1, 0).bit_length())
+
+
+def _pad_steps(demo: Demonstration, length: int) -> Demonstration:
+    """``(N, T)`` demonstrations padded to ``(N, length)``: masked steps that repeat each
+    one's step ``T - 1`` (finite, as :func:`ladjax.data.pad_to`'s), with ``h`` false."""
+    extra = length - demo.n_steps
+    if extra <= 0:
+        return demo
+
+    def pad(x):
+        x = jnp.asarray(x)
+        return jnp.concatenate([x, jnp.repeat(x[:, -1:], extra, axis=1)], axis=1)
+
+    padded = jax.tree_util.tree_map(pad, demo)
+    mask = jnp.concatenate(
+        [jnp.asarray(demo.mask), jnp.zeros((demo.mask.shape[0], extra), bool)], 1
+    )
+    return dataclasses.replace(
+        padded, mask=mask, label=padded.label._replace(h=padded.label.h & mask)
+    )
 
 
 def _scan_demos(step_fn, state, demo: Demonstration, learn: bool, tau: int, dim: int):
@@ -60,7 +95,12 @@ def _replay(config, state, demo, learn):
 
 
 def replay(
-    config: LADConfig, state: LADState, demo: Demonstration, *, learn: bool = True
+    config: LADConfig,
+    state: LADState,
+    demo: Demonstration,
+    *,
+    learn: bool = True,
+    bucket: bool = True,
 ) -> tuple[LADState, PolicyOutput]:
     """Replay one demonstration ``(T,)`` or several ``(N, T)`` in order.
 
@@ -69,14 +109,22 @@ def replay(
         state: the model state to start from.
         demo: the demonstration arrays (its observations must match ``config``'s features).
         learn: prequential (predict, then learn from the label) or test mode (predict only).
+        bucket: pad ``T`` to :func:`bucket_length` before compiling, so that demonstrations
+            of, say, 300 and 500 steps run one program; ``False`` compiles for ``T`` itself.
+            The results are the same either way.
 
     Returns:
         ``(final_state, outputs)``, the outputs' leaves with leading ``(N, T)`` (``(T,)`` for
-        an unbatched ``demo``). One compile per (config, demo shape, learn).
+        an unbatched ``demo``). One compile per (config, ``N``, bucketed ``T``, learn).
     """
     batch = _as_batch(demo)
     single = not demo.batch_shape
+    n_steps = batch.n_steps
+    if bucket:
+        batch = _pad_steps(batch, bucket_length(n_steps))
     final, out = _replay(config, state, batch, learn)
+    if batch.n_steps != n_steps:
+        out = jax.tree_util.tree_map(lambda x: x[:, :n_steps], out)
     if single:
         out = jax.tree_util.tree_map(lambda x: x[0], out)
     return final, out
