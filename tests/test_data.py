@@ -187,3 +187,25 @@ def test_mackey_glass_is_chaotic_attractor():
     assert 0.08 < np.std(noisy - s) < 0.12
     u, y = data.delay_embedding(s)
     np.testing.assert_array_equal(u[1:, 0], y[:-1, 0])
+
+
+def test_padding_keeps_masked_gaps_and_every_real_step():
+    # a recording compiled with a stale tick masked out mid-drive: steps 0, 1, 3, 4 are real
+    d = _demo(5, 2)
+    d = dataclasses.replace(d, mask=jnp.array([True, True, False, True, True]))
+    p = data.pad_to(d, 8)
+    np.testing.assert_array_equal(p.mask, [True, True, False, True, True, False, False, False])
+    vel = np.asarray(d.observation.user.velocity)
+    np.testing.assert_array_equal(p.observation.user.velocity[:5], vel)  # the last real one kept
+    np.testing.assert_array_equal(p.observation.user.velocity[5:], np.repeat(vel[4:5], 3, 0))
+    assert not np.asarray(p.label.h[5:]).any()
+    s = data.stack_demonstrations([d, _demo(7, 3)])
+    np.testing.assert_array_equal(s.mask[0], p.mask[:7])
+    assert s.meta["n_steps_each"] == (4, 7)
+    # trailing masked steps repeat the last real step, as before
+    tail = dataclasses.replace(d, mask=jnp.array([True, True, True, False, False]))
+    np.testing.assert_array_equal(
+        data.pad_to(tail, 6).observation.user.velocity[3:], np.repeat(vel[2:3], 3, 0)
+    )
+    with pytest.raises(ValueError, match="no steps to pad from"):
+        data.pad_to(jax.tree.map(lambda x: x[:0], d), 4)

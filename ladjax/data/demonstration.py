@@ -153,21 +153,28 @@ def demonstration(
 
 
 def pad_to(demo: Demonstration, length: int) -> Demonstration:
-    """Pad a single (unbatched) demonstration to ``length`` steps, repeating its last real step."""
+    """Pad a single (unbatched) demonstration to ``length`` steps.
+
+    Steps up to the last real one are kept as they are, masked gaps included (a recording
+    compiled with stale ticks masked out has them); the steps after it repeat it, masked and
+    with ``h`` false.
+    """
     if demo.batch_shape:
         raise ValueError("pad_to: expected an unbatched Demonstration (mask of shape (T,))")
     t = demo.n_steps
     if length < t:
         raise ValueError(f"length: must be >= the demonstration's {t} steps, got {length}")
-    n_real = int(np.asarray(demo.mask).sum())
-    last = max(n_real - 1, 0)
-    idx = np.concatenate([np.arange(n_real), np.full(length - n_real, last, dtype=int)])
+    if t == 0 and length > 0:
+        raise ValueError("demo: has no steps to pad from (T = 0)")
+    real = np.flatnonzero(np.asarray(demo.mask))
+    last = int(real[-1]) if real.size else 0
+    idx = np.minimum(np.arange(length), last)
 
     def take(x):
         return jnp.asarray(x)[idx]
 
     padded = jax.tree_util.tree_map(take, demo)
-    mask = jnp.arange(length) < n_real
+    mask = jnp.asarray(demo.mask)[idx] & (jnp.arange(length) <= last)
     return dataclasses.replace(
         padded, mask=mask, label=padded.label._replace(h=padded.label.h & mask)
     )
