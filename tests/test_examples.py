@@ -19,6 +19,7 @@ SMALL = {
         "--gates",
         "none",
         "0.7",
+        "--held-out-w-h",
         "--demos",
         "2",
         "--permutations",
