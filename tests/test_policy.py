@@ -567,3 +567,6 @@ def test_replay_pads_lengths_to_a_bucket_and_gives_the_unpadded_results():
     assert out_b.action.shape == (2, 37, 2)
     for a, b in zip(jax.tree.leaves(out_b), jax.tree.leaves(out_e), strict=True):
         np.testing.assert_array_equal(a, b)
+    # an empty demonstration is not padded (there is no step to repeat)
+    _, out0 = policy.replay(cfg, fresh, jax.tree.map(lambda x: x[:0], short), learn=False)
+    assert out0.p_help.shape == (0,)

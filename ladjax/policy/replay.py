@@ -120,7 +120,7 @@ def replay(
     batch = _as_batch(demo)
     single = not demo.batch_shape
     n_steps = batch.n_steps
-    if bucket:
+    if bucket and n_steps:  # an empty demonstration has no step to pad with
         batch = _pad_steps(batch, bucket_length(n_steps))
     final, out = _replay(config, state, batch, learn)
     if batch.n_steps != n_steps:
