@@ -301,7 +301,7 @@ def test_synthetic_assistance_task_auc_and_rmse_after_one_pass():
 # ---------------------------------------------------------------------------------------------
 # Sweeps
 # ---------------------------------------------------------------------------------------------
-N_SWEEP = 62  # not a multiple of the sharded test's 4 devices: padding is exercised
+N_SWEEP = 64  # the issue's count; the sharded test also runs 62 (padding to 64 on 4 devices)
 
 
 def _sweep_case():
@@ -376,6 +376,7 @@ def test_sweep_sharded_over_four_host_devices_equals_unsharded(tmp_path):
         import sys; sys.path.insert(0, "tests")
         from test_policy import _sweep_case
         from ladjax import policy
+        from ladjax.policy.sweeps import _map_configs
         assert len(jax.devices()) == 4, jax.devices()
         cfg, params, values, trains, test = _sweep_case()
         a = policy.sweep(cfg, params, trains, test, devices=jax.devices(), keep_states=True)
@@ -383,14 +384,25 @@ def test_sweep_sharded_over_four_host_devices_equals_unsharded(tmp_path):
         assert set(a.metrics) == {{k[2:] for k in b.files if k.startswith("m_")}}
         for k in a.metrics:
             np.testing.assert_allclose(a.metrics[k], b["m_" + k], rtol=1e-9, err_msg=k)
-        assert a.states.when.active.shape[0] == {N_SWEEP}  # padding configurations dropped
+        assert a.states.when.active.shape[0] == {N_SWEEP}
         leaves = jax.tree.leaves(a.states)
         assert len(leaves) == len([k for k in b.files if k.startswith("s")])
         for i, x in enumerate(leaves):
             y = b[f"s{{i}}"]
             assert np.shape(x) == y.shape, (i, np.shape(x), y.shape)
             np.testing.assert_allclose(np.asarray(x), y, rtol=1e-9, atol=1e-12)
-        print("OK", a.n_configs)
+        # 62 configurations on 4 devices: padded to 64, the padding rows dropped
+        p62 = jax.tree.map(lambda x: x[:62], params)
+        c = policy.sweep(cfg, p62, trains, test, devices=jax.devices(), keep_states=True)
+        assert c.n_configs == 62 and c.states.when.active.shape[0] == 62
+        for k in c.metrics:
+            np.testing.assert_allclose(c.metrics[k], b["m_" + k][:62], rtol=1e-9, err_msg=k)
+        # the configurations' leaves keep their first 62 rows, the shared ones (STATE_AXES) match
+        first62 = _map_configs(lambda x: x[:62], a.states)
+        for x, y in zip(jax.tree.leaves(c.states), jax.tree.leaves(first62), strict=True):
+            assert np.shape(x) == np.shape(y)
+            np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-9, atol=1e-12)
+        print("OK", a.n_configs, c.n_configs)
         """
     )
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4")
@@ -399,7 +411,7 @@ def test_sweep_sharded_over_four_host_devices_equals_unsharded(tmp_path):
         [sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=900
     )
     assert r.returncode == 0, r.stderr[-3000:]
-    assert f"OK {N_SWEEP}" in r.stdout
+    assert f"OK {N_SWEEP} 62" in r.stdout
 
 
 def test_sweep_rejects_unbatched_params():
