@@ -53,6 +53,11 @@ def held_out_f1(model_cfg, demos, orders, models, grid=W_H_GRID) -> list[dict]:
         p_help.append(np.asarray(out.p_help)[mask])
         h.append(np.asarray(held.label.h)[mask])
     p_help, h = np.concatenate(p_help), np.concatenate(h).astype(bool)
+    if not h.any():
+        raise SystemExit(
+            "--held-out-w-h: no held-out step with h = 1 to score a threshold on; "
+            "record at least two demonstrations (--demos)"
+        )
     rows = []
     for w in grid:
         a = p_help > w

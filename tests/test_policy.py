@@ -548,8 +548,9 @@ def test_confidence_gate_stops_takeovers_at_the_edge_of_the_data():
 
 
 def test_replay_pads_lengths_to_a_bucket_and_gives_the_unpadded_results():
-    """Demonstrations of 37 and 50 steps run one compiled program (both pad to 64 steps), and
-    states and outputs equal those of a replay compiled for the exact length, bit for bit."""
+    """Recordings of 37 and 50 steps with different metadata run one compiled program (both
+    pad to 64 steps), and states and outputs equal those of a replay compiled for the exact
+    length, bit for bit; a masked gap mid-drive stays masked."""
     from ladjax.policy.replay import _replay
 
     assert [policy.bucket_length(n) for n in (0, 1, 64, 65, 300, 1024, 1025)] == [
@@ -561,24 +562,41 @@ def test_replay_pads_lengths_to_a_bucket_and_gives_the_unpadded_results():
         1024,
         2048,
     ]
+    with pytest.raises(TypeError):
+        policy.bucket_length(3.7)
     cfg = policy.LADConfig(**SMALL)
     fresh = policy.init(cfg, cfg.params(jnp.float32))
     long_demo, _ = data.assistance_task(50, seed=4)
-    short = jax.tree.map(lambda x: x[:37], long_demo)
-    before = compile_count(_replay.jitted())
-    padded = [policy.replay(cfg, fresh, d) for d in (short, long_demo)]
-    assert compile_count(_replay.jitted()) == before + 1
+    other, _ = data.assistance_task(37, seed=6)  # another recording: other metadata
+    assert other.metadata != long_demo.metadata
+    gap = jnp.asarray(other.mask).at[10:14].set(False)
+    short = dataclasses.replace(other, mask=gap, label=other.label._replace(h=other.label.h & gap))
+    padded = [policy.replay(cfg, fresh, short)]
+    n_compiled = compile_count(_replay.jitted())
+    padded.append(policy.replay(cfg, fresh, long_demo))
+    assert compile_count(_replay.jitted()) == n_compiled  # the 50-step one reused it
     exact = policy.replay(cfg, fresh, short, bucket=False)
     assert padded[0][1].p_help.shape == (37,)
+    assert not np.asarray(padded[0][1].valid[10:14]).any()
     for a, b in zip(jax.tree.leaves(padded[0]), jax.tree.leaves(exact), strict=True):
         np.testing.assert_array_equal(a, b)
     # a batch (N, T) is padded along T only, and test mode too
-    both = jax.tree.map(lambda *xs: jnp.stack(xs), short, jax.tree.map(lambda x: x[13:], long_demo))
-    _, out_b = policy.replay(cfg, padded[1][0], both, learn=False)
-    _, out_e = policy.replay(cfg, padded[1][0], both, learn=False, bucket=False)
-    assert out_b.action.shape == (2, 37, 2)
-    for a, b in zip(jax.tree.leaves(out_b), jax.tree.leaves(out_e), strict=True):
+    tail = dataclasses.replace(jax.tree.map(lambda x: x[13:], long_demo), metadata=())
+    both = jax.tree.map(lambda *xs: jnp.stack(xs), dataclasses.replace(short, metadata=()), tail)
+    run_b = policy.replay(cfg, padded[1][0], both, learn=False)
+    run_e = policy.replay(cfg, padded[1][0], both, learn=False, bucket=False)
+    assert run_b[1].action.shape == (2, 37, 2)
+    for a, b in zip(jax.tree.leaves(run_b), jax.tree.leaves(run_e), strict=True):
         np.testing.assert_array_equal(a, b)
     # an empty demonstration is not padded (there is no step to repeat)
     _, out0 = policy.replay(cfg, fresh, jax.tree.map(lambda x: x[:0], short), learn=False)
     assert out0.p_help.shape == (0,)
+    # inside a caller's jit replay traces inline (the padding in jnp) and agrees
+    in_jit = jax.jit(lambda s, d: policy.replay(cfg, s, d, learn=False))(padded[1][0], short)
+    np.testing.assert_allclose(
+        in_jit[1].p_help,
+        exact_p := policy.replay(cfg, padded[1][0], short, learn=False)[1].p_help,
+        rtol=1e-6,
+        atol=1e-7,
+    )
+    assert exact_p.shape == (37,)

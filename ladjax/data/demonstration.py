@@ -2,9 +2,10 @@
 
 A :class:`Demonstration` holds ``T`` steps of observations and labels at the learner's
 sample rate (10 Hz by default), optionally with a leading batch axis ``B`` (several
-demonstrations padded to a common length). ``mask[t]`` is true for real steps; padded steps
-repeat the last real step's values (so features stay finite and plausible) and must be
-ignored by consumers. Because every demonstration of a batch has the same shape, ``lax.scan``
+demonstrations padded to a common length). ``mask[t]`` is true for real steps; masked steps
+must be ignored by consumers. Padding after the last real step repeats it (so features stay
+finite and plausible); a masked gap inside a drive (a recording's stale ticks) keeps its own
+finite values. Because every demonstration of a batch has the same shape, ``lax.scan``
 consumes any of them without recompiling.
 
 Files: :func:`save_demonstrations` writes a versioned ``.npz``; :func:`load_demonstrations`

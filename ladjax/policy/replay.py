@@ -17,12 +17,14 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import operator
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ladjax._branch import cond_or_keep
-from ladjax._compat import lazy_jit
+from ladjax._compat import is_tracer, lazy_jit
 from ladjax.data.demonstration import Demonstration
 from ladjax.data.window import window_init
 from ladjax.policy.config import LADConfig
@@ -45,29 +47,36 @@ def _as_batch(demo: Demonstration) -> Demonstration:
 def bucket_length(n_steps: int, minimum: int = 64) -> int:
     """The padded length :func:`replay` compiles for a demonstration of ``n_steps`` steps:
     the next power of two, and at least ``minimum``."""
+    n_steps = operator.index(n_steps)
     if n_steps < 0:
         raise ValueError(f"n_steps: expected a count of steps >= 0, got {n_steps}")
-    return max(int(minimum), 1 << max(int(n_steps) - 1, 0).bit_length())
+    return max(operator.index(minimum), 1 << max(n_steps - 1, 0).bit_length())
 
 
 def _pad_steps(demo: Demonstration, length: int) -> Demonstration:
-    """``(N, T)`` demonstrations padded to ``(N, length)``: masked steps that repeat each
-    one's step ``T - 1`` (finite, as :func:`ladjax.data.pad_to`'s), with ``h`` false."""
+    """``(N, T)`` demonstrations padded to ``(N, length)`` with masked steps (``h`` false) that
+    repeat each one's step ``T - 1``, so their features stay finite. In numpy where the
+    arrays are concrete: jnp's eager ops would compile small programs for every new ``T``."""
     extra = length - demo.n_steps
     if extra <= 0:
         return demo
+    xp = jnp if any(is_tracer(x) for x in jax.tree_util.tree_leaves(demo)) else np
 
     def pad(x):
-        x = jnp.asarray(x)
-        return jnp.concatenate([x, jnp.repeat(x[:, -1:], extra, axis=1)], axis=1)
+        x = xp.asarray(x)
+        return xp.concatenate([x, xp.repeat(x[:, -1:], extra, axis=1)], axis=1)
 
     padded = jax.tree_util.tree_map(pad, demo)
-    mask = jnp.concatenate(
-        [jnp.asarray(demo.mask), jnp.zeros((demo.mask.shape[0], extra), bool)], 1
-    )
+    mask = padded.mask & (xp.arange(length) < demo.n_steps)
     return dataclasses.replace(
         padded, mask=mask, label=padded.label._replace(h=padded.label.h & mask)
     )
+
+
+@functools.partial(jax.jit, static_argnames=("n_steps", "single"))
+def _cut(out, n_steps: int, single: bool):
+    """The outputs' first ``n_steps`` steps, without the batch axis where ``single``."""
+    return jax.tree_util.tree_map(lambda x: x[0, :n_steps] if single else x[:, :n_steps], out)
 
 
 def _scan_demos(step_fn, state, demo: Demonstration, learn: bool, tau: int, dim: int):
@@ -115,16 +124,18 @@ def replay(
 
     Returns:
         ``(final_state, outputs)``, the outputs' leaves with leading ``(N, T)`` (``(T,)`` for
-        an unbatched ``demo``). One compile per (config, ``N``, bucketed ``T``, learn).
+        an unbatched ``demo``). One compile per (config, ``N``, bucketed ``T``, learn); the
+        demonstration's metadata does not count.
     """
     batch = _as_batch(demo)
     single = not demo.batch_shape
     n_steps = batch.n_steps
     if bucket and n_steps:  # an empty demonstration has no step to pad with
         batch = _pad_steps(batch, bucket_length(n_steps))
+    # The scan reads no metadata; as a static field it would make every recording its own
+    # compile (a compiled recording's metadata names its file).
+    batch = dataclasses.replace(batch, metadata=())
     final, out = _replay(config, state, batch, learn)
-    if batch.n_steps != n_steps:
-        out = jax.tree_util.tree_map(lambda x: x[:, :n_steps], out)
-    if single:
-        out = jax.tree_util.tree_map(lambda x: x[0], out)
+    if single or batch.n_steps != n_steps:
+        out = _cut(out, n_steps, single)
     return final, out

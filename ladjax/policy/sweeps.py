@@ -25,6 +25,7 @@ minutes on an H100 (XLA warns of very slow compiles of loop fusions); with
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import itertools
 import json
@@ -333,8 +334,9 @@ def sweep(
             f"params: expected a leading configuration axis (C,) on every leaf, e.g. from "
             f"ladjax.policy.grid; w_h has shape {np.shape(params.w_h)}"
         )
-    train = _as_batch(train)
-    test = None if test is None else _as_batch(test)
+    # the metadata is static and unread: left on, every recording would be its own compile
+    train = dataclasses.replace(_as_batch(train), metadata=())
+    test = None if test is None else dataclasses.replace(_as_batch(test), metadata=())
     mesh = _mesh(devices)
     n_dev = mesh.devices.size
     padded = -(-c // n_dev) * n_dev
