@@ -190,7 +190,9 @@ class WheelchairEnv:
         if np.any(np.abs(zax[:, 2]) > 1e-6):
             raise ValueError("laser sites: their +z axes must be horizontal")
         model = mjx.put_model(mj_model, impl="jax")
-        template = mjx.forward(model, mjx.make_data(model, impl="jax"))
+        # jitted: op by op, MJX's forward compiles hundreds of tiny programs (11 s on the
+        # project's CPU against 2.3 s for one program; the result is the same, bit for bit)
+        template = jax.jit(mjx.forward)(model, mjx.make_data(model, impl="jax"))
         return cls(
             config=config,
             course=course,
