@@ -25,6 +25,10 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
         "ladjax.commands.replay",
         "Replay a recording through the LAD step; check it bitwise.",
     ),
+    "train": (
+        "ladjax.commands.train",
+        "Train a LAD model offline on recorded demonstrations; save it.",
+    ),
     "run": (
         "ladjax.commands.run",
         "Run a paired-haptic session with the LAD model (simulated devices).",

@@ -35,3 +35,49 @@ def test_demo_rejects_bad_settings():
 def test_unknown_command():
     res = CliRunner().invoke(main, ["nope"])
     assert res.exit_code != 0 and "No such command" in res.output
+
+
+def test_train_on_recordings_of_different_lengths_saves_a_model(tmp_path):
+    """``ladjax train`` on two demonstration files of different lengths (and metadata):
+    one compiled learning program, prequential and test scores, a model that loads and
+    predicts what the trained one predicts, and clear errors for bad files."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+    from conftest import compile_count
+
+    from ladjax import data, policy
+    from ladjax.policy.replay import _replay
+
+    for name, n, seed in (("a", 300, 0), ("b", 420, 1), ("t", 250, 2)):
+        demo, _ = data.assistance_task(n, seed=seed)
+        data.save_demonstrations(tmp_path / f"{name}.npz", demo)
+    model = tmp_path / "m.npz"
+    args = ["train", str(tmp_path / "a.npz"), str(tmp_path / "b.npz")]
+    args += ["--test", str(tmp_path / "t.npz"), "--k-max", "4", "--capacity", "12"]
+    before = compile_count(_replay.jitted())
+    res = CliRunner().invoke(main, [*args, "-o", str(model), "--json", str(tmp_path / "r.json")])
+    assert res.exit_code == 0, res.output
+    # 300 and 420 steps share the 512-step learning program; the test replay is the other
+    assert compile_count(_replay.jitted()) - before <= 2
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert [s["steps"] for s in report["train"]] == [300, 420]
+    assert report["config"]["k_max"] == 4 and report["experts"][0] >= 1
+    assert report["test"][0]["auc"] > 0.9  # the synthetic task is easy after 720 samples
+    assert "a.npz" in res.output and "test (predict only)" in res.output
+    cfg, state = policy.load_model(model)
+    assert cfg.k_max == 4 and cfg.capacity == 12
+    fresh = policy.init(cfg, cfg.params(jnp.float32))
+    for f in ("a", "b"):
+        fresh, _ = policy.replay(cfg, fresh, data.load_demonstrations(tmp_path / f"{f}.npz"))
+    for x, y in zip(jax.tree.leaves(state), jax.tree.leaves(fresh), strict=True):
+        np.testing.assert_array_equal(x, y)
+    # errors name the file
+    (tmp_path / "x.txt").write_text("not a demonstration")
+    bad = CliRunner().invoke(main, ["train", str(tmp_path / "x.txt")])
+    assert bad.exit_code != 0 and "x.txt" in bad.output and ".npz" in bad.output
+    (tmp_path / "cut.npz").write_bytes((tmp_path / "a.npz").read_bytes()[:200])
+    bad = CliRunner().invoke(main, ["train", str(tmp_path / "cut.npz")])
+    assert bad.exit_code != 0 and "cut.npz" in bad.output
+    clash = CliRunner().invoke(main, [*args[:3], "--model", str(model), "--k-max", "3"])
+    assert clash.exit_code != 0 and "fresh model" in clash.output

@@ -50,6 +50,7 @@ SMALL = {
     "simulate_fig3a.py": ["--episodes", "2", "--seconds", "10", "--out", "{tmp}/sim"],
     "sogp_classifier.py": [],
     "sogp_mackey_glass.py": [],
+    "train_from_recordings.py": ["--out", "{tmp}/train"],
 }
 
 

@@ -1,0 +1,147 @@
+"""``ladjax train``: learn a LAD model offline from recorded demonstrations and save it."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+
+import click
+from tqdm.auto import tqdm
+
+
+def _fmt(x: float, spec: str = ".3f") -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, spec)
+
+
+def _row(name: str, s: dict) -> str:
+    lin, ang = s["rmse"]
+    return (
+        f"  {name:<28} {s['steps']:>6} {100 * s['help_fraction']:>6.1f} {_fmt(s['auc']):>6} "
+        f"{_fmt(lin):>7} {_fmt(ang):>7} {_fmt(s['precision']):>6} {_fmt(s['recall']):>6}"
+    )
+
+
+@click.command("train")
+@click.argument("demos", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False))
+@click.option(
+    "--test",
+    "test_paths",
+    multiple=True,
+    type=click.Path(exists=True, dir_okay=False),
+    help="A demonstration to score in test mode after training (repeatable).",
+)
+@click.option(
+    "--model",
+    "model_path",
+    type=click.Path(exists=True, dir_okay=False),
+    default=None,
+    help="Go on training this saved model (its config); default: a fresh Table 1 model.",
+)
+@click.option(
+    "-o",
+    "--output",
+    "out_path",
+    type=click.Path(dir_okay=False),
+    default="model.npz",
+    show_default=True,
+    help="Where to save the trained model.",
+)
+@click.option("--k-max", type=click.IntRange(min=1), default=None, help="Experts [50].")
+@click.option("--capacity", type=click.IntRange(min=1), default=None, help="BVs per expert [50].")
+@click.option(
+    "--how-l-user",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=None,
+    help="How-to-Help initial user length-scale [Table 1: 0.1; `ladjax reproduce` uses 1.0].",
+)
+@click.option("--json", "json_path", type=click.Path(dir_okay=False), help="Write the scores.")
+def command(demos, test_paths, model_path, out_path, k_max, capacity, how_l_user, json_path):
+    """Replay DEMOS (.npz demonstration arrays or .mcap recordings, in order) through one LAD
+    model, predicting each step before learning it, then save the model.
+
+    Prints each demonstration's prequential scores (and, with --test, the test scores):
+    steps, % of steps with help, AUC of p(h), RMSE of the action over h = 1 steps
+    (linear m/s, angular rad/s), and the assist decision's precision and recall.
+    """
+    import jax.numpy as jnp
+
+    from ladjax.experiments.train import load_demonstration_files, train
+    from ladjax.policy import LADConfig, config_to_dict, init, load_model, save_model
+
+    def load(paths):
+        named = []
+        for p in paths:
+            try:
+                got = load_demonstration_files([p])
+            except ValueError as err:
+                raise click.ClickException(str(err)) from err
+            named += [(p if len(got) == 1 else f"{p}[{i}]", d) for i, d in enumerate(got)]
+        return [n for n, _ in named], [d for _, d in named]
+
+    train_names, train_demos = load(demos)
+    test_names, test_demos = load(test_paths)
+    with_assistant = train_demos[0].observation.assistant is not None
+    if model_path is not None:
+        if k_max or capacity or how_l_user:
+            raise click.UsageError("--k-max, --capacity and --how-l-user apply to a fresh model")
+        try:
+            cfg, state = load_model(model_path)
+        except ValueError as err:
+            raise click.ClickException(str(err)) from err
+    else:
+        changes = {"with_assistant": with_assistant}
+        if k_max:
+            changes["k_max"] = k_max
+        if capacity:
+            changes["capacity"] = capacity
+        cfg = LADConfig(**changes)
+        if how_l_user:
+            cfg = cfg.replace(how_l_user=how_l_user)
+        state = init(cfg, cfg.params(jnp.float32))
+    for path, d in zip([*train_names, *test_names], [*train_demos, *test_demos], strict=True):
+        has = d.observation.assistant is not None
+        if has != cfg.with_assistant:
+            raise click.ClickException(
+                f"{path}: the demonstration {'has' if has else 'lacks'} the assistant's "
+                f"command, and the model was built {'with' if cfg.with_assistant else 'without'} "
+                "it (LADConfig.with_assistant)"
+            )
+    total = len(train_demos) + len(test_demos)
+    with tqdm(total=total, unit="demo", desc="train", dynamic_ncols=True) as bar:
+        try:
+            state, report = train(cfg, state, train_demos, test_demos, progress=bar.update)
+        except ValueError as err:
+            raise click.ClickException(str(err)) from err
+    save_model(out_path, cfg, state)
+    head = (
+        f"  {'demonstration':<28} {'steps':>6} {'help %':>6} {'AUC':>6} "
+        f"{'RMSE v':>7} {'RMSE w':>7} {'prec':>6} {'recall':>6}"
+    )
+    click.echo(f"\nladjax train — K_max {cfg.k_max}, capacity {cfg.capacity}, d = {cfg.dim}")
+    click.echo("prequential (predict, then learn):")
+    click.echo(head)
+    for name, s in zip(train_names, report["train"], strict=True):
+        click.echo(_row(os.path.basename(name)[-28:], s))
+    if report["test"]:
+        click.echo("test (predict only):")
+        click.echo(head)
+        for name, s in zip(test_names, report["test"], strict=True):
+            click.echo(_row(os.path.basename(name)[-28:], s))
+    n_when, n_how = report["experts"]
+    click.echo(
+        f"experts: {n_when} When-to-Help, {n_how} How-to-Help; saved the model to {out_path}"
+    )
+    if json_path:
+        with open(json_path, "w") as f:
+            json.dump(
+                {
+                    "config": config_to_dict(cfg),
+                    "train_files": train_names,
+                    "test_files": test_names,
+                    **report,
+                },
+                f,
+                indent=1,
+            )
+        click.echo(f"wrote {json_path}")
