@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 
+import jax
 import numpy as np
 import pytest
 
@@ -224,3 +225,18 @@ def test_rosbag2_import(tmp_path):
     np.testing.assert_allclose(np.asarray(d.observation.user.command)[15], [0.3, -0.1], atol=1e-6)
     np.testing.assert_allclose(np.asarray(d.label.a)[15], [0.3, -0.1], atol=1e-6)
     np.testing.assert_allclose(np.asarray(d.label.a)[5], [0.0, 0.0])
+
+
+def test_training_files_accept_recordings(tmp_path):
+    """``ladjax train``'s loader compiles a ``.mcap`` as ``compile_demonstration`` does."""
+    from ladjax.experiments.train import load_demonstration_files
+
+    path = tmp_path / "s.mcap"
+    _write_session(path)
+    (got,) = load_demonstration_files([path])
+    want = compile_demonstration(path)
+    assert got.meta == want.meta
+    for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
+        np.testing.assert_array_equal(a, b)
+    with pytest.raises(ValueError, match=r"x\.csv: expected a demonstration \.npz or a \.mcap"):
+        load_demonstration_files([tmp_path / "x.csv"])
