@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 
 import click
 from tqdm.auto import tqdm
@@ -12,6 +11,11 @@ from tqdm.auto import tqdm
 
 def _fmt(x: float, spec: str = ".3f") -> str:
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, spec)
+
+
+def _short(name: str, width: int = 28) -> str:
+    """The path as given, its start cut where it is too long (the end tells files apart)."""
+    return name if len(name) <= width else "…" + name[-(width - 1) :]
 
 
 def _row(name: str, s: dict) -> str:
@@ -64,16 +68,32 @@ def command(demos, test_paths, model_path, out_path, k_max, capacity, how_l_user
     steps, % of steps with help, AUC of p(h), RMSE of the action over h = 1 steps
     (linear m/s, angular rad/s), and the assist decision's precision and recall.
     """
+    from pathlib import Path
+
     import jax.numpy as jnp
 
-    from ladjax.experiments.train import load_demonstration_files, train
+    from ladjax.experiments.reproduce import to_jsonable
+    from ladjax.experiments.train import check_features, load_demonstration_files, train
     from ladjax.policy import LADConfig, config_to_dict, init, load_model, save_model
+
+    for opt, path in (("--output", out_path), ("--json", json_path)):
+        if path is not None and not Path(path).resolve().parent.is_dir():
+            raise click.BadParameter(f"{path}: no such folder", param_hint=opt)
+    if model_path is not None and (k_max or capacity or how_l_user):
+        raise click.UsageError("--k-max, --capacity and --how-l-user apply to a fresh model")
+    cfg = state = None
+    if model_path is not None:
+        try:
+            cfg, state = load_model(model_path)
+        except ValueError as err:
+            raise click.ClickException(str(err)) from err
+    rate_hz = cfg.rate_hz if cfg is not None else LADConfig().rate_hz
 
     def load(paths):
         named = []
         for p in paths:
             try:
-                got = load_demonstration_files([p])
+                got = load_demonstration_files([p], rate_hz=rate_hz)
             except ValueError as err:
                 raise click.ClickException(str(err)) from err
             named += [(p if len(got) == 1 else f"{p}[{i}]", d) for i, d in enumerate(got)]
@@ -81,16 +101,8 @@ def command(demos, test_paths, model_path, out_path, k_max, capacity, how_l_user
 
     train_names, train_demos = load(demos)
     test_names, test_demos = load(test_paths)
-    with_assistant = train_demos[0].observation.assistant is not None
-    if model_path is not None:
-        if k_max or capacity or how_l_user:
-            raise click.UsageError("--k-max, --capacity and --how-l-user apply to a fresh model")
-        try:
-            cfg, state = load_model(model_path)
-        except ValueError as err:
-            raise click.ClickException(str(err)) from err
-    else:
-        changes = {"with_assistant": with_assistant}
+    if cfg is None:
+        changes = {"with_assistant": train_demos[0].observation.assistant is not None}
         if k_max:
             changes["k_max"] = k_max
         if capacity:
@@ -99,14 +111,14 @@ def command(demos, test_paths, model_path, out_path, k_max, capacity, how_l_user
         if how_l_user:
             cfg = cfg.replace(how_l_user=how_l_user)
         state = init(cfg, cfg.params(jnp.float32))
-    for path, d in zip([*train_names, *test_names], [*train_demos, *test_demos], strict=True):
-        has = d.observation.assistant is not None
-        if has != cfg.with_assistant:
-            raise click.ClickException(
-                f"{path}: the demonstration {'has' if has else 'lacks'} the assistant's "
-                f"command, and the model was built {'with' if cfg.with_assistant else 'without'} "
-                "it (LADConfig.with_assistant)"
-            )
+        click.echo(
+            f"a fresh model {'with' if cfg.with_assistant else 'without'} the assistant's "
+            f"command among the features (d = {cfg.dim}), as {train_names[0]} has it"
+        )
+    try:
+        check_features(cfg, [*train_demos, *test_demos], [*train_names, *test_names])
+    except ValueError as err:
+        raise click.ClickException(str(err)) from err
     total = len(train_demos) + len(test_demos)
     with tqdm(total=total, unit="demo", desc="train", dynamic_ncols=True) as bar:
         try:
@@ -122,26 +134,19 @@ def command(demos, test_paths, model_path, out_path, k_max, capacity, how_l_user
     click.echo("prequential (predict, then learn):")
     click.echo(head)
     for name, s in zip(train_names, report["train"], strict=True):
-        click.echo(_row(os.path.basename(name)[-28:], s))
+        click.echo(_row(_short(name), s))
     if report["test"]:
         click.echo("test (predict only):")
         click.echo(head)
         for name, s in zip(test_names, report["test"], strict=True):
-            click.echo(_row(os.path.basename(name)[-28:], s))
+            click.echo(_row(_short(name), s))
     n_when, n_how = report["experts"]
     click.echo(
         f"experts: {n_when} When-to-Help, {n_how} How-to-Help; saved the model to {out_path}"
     )
     if json_path:
         with open(json_path, "w") as f:
-            json.dump(
-                {
-                    "config": config_to_dict(cfg),
-                    "train_files": train_names,
-                    "test_files": test_names,
-                    **report,
-                },
-                f,
-                indent=1,
-            )
+            # NaN (an AUC with no h = 1 steps, say) becomes null: strict JSON
+            doc = {"config": config_to_dict(cfg), "train_files": train_names, **report}
+            json.dump(to_jsonable({**doc, "test_files": test_names}), f, indent=1)
         click.echo(f"wrote {json_path}")

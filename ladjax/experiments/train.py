@@ -28,31 +28,76 @@ from ladjax.policy import (
 )
 
 
-def load_demonstration_files(paths: Sequence[str | os.PathLike]) -> list[Demonstration]:
+def load_demonstration_files(
+    paths: Sequence[str | os.PathLike], rate_hz: float = 10.0
+) -> list[Demonstration]:
     """Unbatched demonstrations from ``.npz`` files (a batched file gives each of its
-    demonstrations in order) and ``.mcap`` recordings, in the order given.
+    demonstrations in order) and ``.mcap`` recordings (compiled at ``rate_hz``), in the
+    order given.
 
     Raises:
-        ValueError: for an unknown suffix, or a file that is truncated or not a
-            demonstration (the loaders' own messages, naming the file).
+        ValueError: naming the file, for an unknown suffix, a file that is truncated or not
+            a demonstration, arrays at another sample rate than ``rate_hz`` [Hz], or a
+            recording with learner steps nobody demonstrated (an ``assist`` or ``manual``
+            session: its ``h`` would be the model's own decisions, or none).
     """
     out: list[Demonstration] = []
     for p in paths:
-        suffix = Path(p).suffix.lower()
-        if suffix == ".npz":
-            demo = load_demonstrations(p)
-            out.extend(
-                [demo[i] for i in range(demo.batch_shape[0])] if demo.batch_shape else [demo]
-            )
-        elif suffix == ".mcap":
-            from ladjax.io.record import compile_demonstration
-
-            out.append(compile_demonstration(p))
-        else:
-            raise ValueError(
-                f"{p}: expected a demonstration .npz or a .mcap recording, got {suffix!r}"
-            )
+        try:
+            out.extend(_load_one(p, rate_hz))
+        except (ValueError, TypeError, OSError) as err:
+            msg = str(err)
+            raise ValueError(msg if os.fspath(p) in msg else f"{p}: {msg}") from err
     return out
+
+
+def _load_one(path: str | os.PathLike, rate_hz: float) -> list[Demonstration]:
+    suffix = Path(path).suffix.lower()
+    if suffix == ".npz":
+        demo = load_demonstrations(path)
+        rate = demo.meta.get("rate_hz")
+        if rate is not None and not np.isclose(float(rate), rate_hz):
+            raise ValueError(
+                f"{path}: demonstrations sampled at {rate} Hz, the model learns at {rate_hz} Hz"
+            )
+        return [demo[i] for i in range(demo.batch_shape[0])] if demo.batch_shape else [demo]
+    if suffix == ".mcap":
+        from ladjax.io.record import compile_demonstration, read_recording
+
+        rec = read_recording(path)
+        steps = rec["/learner/step"]
+        unlabelled = sum(not payload.get("labelled") for _, payload in steps)
+        if unlabelled:
+            raise ValueError(
+                f"{path}: {unlabelled} of {len(steps)} learner steps were not demonstrated "
+                "(recorded in assist or manual mode); train on demonstrations only "
+                "(`ladjax run --mode demonstrate`, `ladjax record`)"
+            )
+        if len(steps) > 1:
+            rate = 1.0 / float(np.median(np.diff([payload["t"] for _, payload in steps])))
+            if not np.isclose(rate, rate_hz, rtol=0.05):
+                raise ValueError(
+                    f"{path}: the learner stepped at {rate:.3g} Hz, the model learns at "
+                    f"{rate_hz} Hz"
+                )
+        return [compile_demonstration(rec, rate_hz=rate_hz)]
+    raise ValueError(f"{path}: expected a demonstration .npz or a .mcap recording, got {suffix!r}")
+
+
+def check_features(
+    config: LADConfig, demos: Sequence[Demonstration], names: Sequence[str] | None = None
+) -> None:
+    """Every demonstration has the assistant's command exactly when ``config`` learns from it
+    (``LADConfig.with_assistant``); the error names the first that does not."""
+    names = [f"demonstration {i}" for i in range(len(demos))] if names is None else names
+    for name, d in zip(names, demos, strict=True):
+        has = d.observation.assistant is not None
+        if has != config.with_assistant:
+            raise ValueError(
+                f"{name}: the demonstration {'has' if has else 'lacks'} the assistant's command "
+                f"and the model is built {'with' if config.with_assistant else 'without'} it "
+                "(LADConfig.with_assistant)"
+            )
 
 
 def score(out, demo: Demonstration) -> dict:
@@ -76,6 +121,15 @@ def score(out, demo: Demonstration) -> dict:
     }
 
 
+def _unbatched(demos) -> list[Demonstration]:
+    """A list of unbatched demonstrations from one (batched or not) or a sequence of them."""
+    demos = [demos] if isinstance(demos, Demonstration) else list(demos)
+    out = []
+    for d in demos:
+        out.extend([d[i] for i in range(d.batch_shape[0])] if d.batch_shape else [d])
+    return out
+
+
 def train(
     config: LADConfig,
     state: LADState,
@@ -85,13 +139,18 @@ def train(
 ) -> tuple[LADState, dict]:
     """Replay ``demos`` prequentially into ``state``, then score ``test`` in test mode.
 
+    ``demos`` and ``test``: a :class:`Demonstration` (batched ones give each of theirs) or a
+    sequence of them.
+
     Returns ``(state, report)``: ``report["train"]`` and ``report["test"]`` hold one
     :func:`score` per demonstration (prequential for training), ``report["experts"]`` the
     ``(when, how)`` experts after training. ``progress(1)`` is called after each
     demonstration.
     """
+    demos, test = _unbatched(demos), _unbatched(test)
     if not demos:
         raise ValueError("demos: expected at least one demonstration to train on")
+    check_features(config, [*demos, *test])
     report: dict = {"train": [], "test": []}
     for d in demos:
         state, out = replay(config, state, d, learn=True)
