@@ -240,16 +240,24 @@ def test_training_files_accept_recordings(tmp_path):
         np.testing.assert_array_equal(a, b)
     with pytest.raises(ValueError, match=r"x\.csv: expected a demonstration \.npz or a \.mcap"):
         load_demonstration_files([tmp_path / "x.csv"])
+
     # an assist-mode session: its learner steps carry no demonstrator label
-    unl = tmp_path / "assist.mcap"
-    with Recorder(unl) as rec:
-        for k in range(5):
-            p = {"k": k, "t": 0.1 * k, "dtype": "float32", "velocity": [0.0, 0.0]}
-            p |= {"command": [0.1, 0.0], "laser": [4.0] * 15, "labelled": False}
-            rec.write("/learner/step", 0.1 * k, p)
-    with pytest.raises(
-        ValueError, match=r"assist\.mcap: 5 of 5 learner steps were not demonstrated"
-    ):
-        load_demonstration_files([unl])
+    def session(path, labelled):
+        with Recorder(path) as rec:
+            for k, lab in enumerate(labelled):
+                p = {"k": k, "t": 0.1 * k, "dtype": "float32", "velocity": [0.0, 0.0]}
+                p |= {"command": [0.1, 0.0], "laser": [4.0] * 15, "labelled": lab}
+                p |= {"h": True, "a": [0.2, 0.0]}
+                rec.write("/learner/step", 0.1 * k, p)
+
+    session(tmp_path / "assist.mcap", [False] * 5)
+    with pytest.raises(ValueError, match=r"assist\.mcap: none of its 5 learner steps was"):
+        load_demonstration_files([tmp_path / "assist.mcap"])
+    # a demonstration whose demonstrator dropped out for two steps: those are masked
+    session(tmp_path / "drop.mcap", [True, True, False, False, True])
+    (d,) = load_demonstration_files([tmp_path / "drop.mcap"])
+    assert np.asarray(d.mask).tolist() == [True, True, False, False, True]
+    assert np.asarray(d.label.h).tolist() == [True, True, False, False, True]
+    assert d.meta["undemonstrated_steps_masked"] == 2
     with pytest.raises(ValueError, match=r"s\.mcap.*(rate|Hz)"):
         load_demonstration_files([path], rate_hz=20.0)

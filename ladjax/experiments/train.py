@@ -10,6 +10,7 @@ power-of-two length, so recordings of different lengths share one compiled progr
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -38,8 +39,10 @@ def load_demonstration_files(
     Raises:
         ValueError: naming the file, for an unknown suffix, a file that is truncated or not
             a demonstration, arrays at another sample rate than ``rate_hz`` [Hz], or a
-            recording with learner steps nobody demonstrated (an ``assist`` or ``manual``
-            session: its ``h`` would be the model's own decisions, or none).
+            recording none of whose learner steps was demonstrated (an ``assist`` or
+            ``manual`` session: its ``h`` would be the model's own decisions). In a
+            demonstration session, the steps the demonstrator missed are masked (the count
+            is in the metadata, ``undemonstrated_steps_masked``).
     """
     out: list[Demonstration] = []
     for p in paths:
@@ -66,12 +69,12 @@ def _load_one(path: str | os.PathLike, rate_hz: float) -> list[Demonstration]:
 
         rec = read_recording(path)
         steps = rec["/learner/step"]
-        unlabelled = sum(not payload.get("labelled") for _, payload in steps)
-        if unlabelled:
+        labelled = np.array([bool(payload.get("labelled")) for _, payload in steps], bool)
+        if steps and not labelled.any():
             raise ValueError(
-                f"{path}: {unlabelled} of {len(steps)} learner steps were not demonstrated "
-                "(recorded in assist or manual mode); train on demonstrations only "
-                "(`ladjax run --mode demonstrate`, `ladjax record`)"
+                f"{path}: none of its {len(steps)} learner steps was demonstrated (an assist "
+                "or manual session: its h would be the model's own decisions); train on "
+                "demonstrations (`ladjax run --mode demonstrate`, `ladjax record`)"
             )
         if len(steps) > 1:
             rate = 1.0 / float(np.median(np.diff([payload["t"] for _, payload in steps])))
@@ -80,7 +83,19 @@ def _load_one(path: str | os.PathLike, rate_hz: float) -> list[Demonstration]:
                     f"{path}: the learner stepped at {rate:.3g} Hz, the model learns at "
                     f"{rate_hz} Hz"
                 )
-        return [compile_demonstration(rec, rate_hz=rate_hz)]
+        demo = compile_demonstration(rec, rate_hz=rate_hz)
+        if steps and not labelled.all():
+            # Steps the demonstrator missed (its device dropped out) are masked: learning
+            # them as "no help" would teach the model the dropout.
+            mask = np.asarray(demo.mask) & labelled
+            meta = {**demo.meta, "undemonstrated_steps_masked": int((~labelled).sum())}
+            demo = dataclasses.replace(
+                demo,
+                mask=mask,
+                label=demo.label._replace(h=np.asarray(demo.label.h) & mask),
+                metadata=tuple(sorted(meta.items())),
+            )
+        return [demo]
     raise ValueError(f"{path}: expected a demonstration .npz or a .mcap recording, got {suffix!r}")
 
 
