@@ -63,7 +63,7 @@ def _load_one(path: str | os.PathLike, rate_hz: float) -> list[Demonstration]:
             raise ValueError(
                 f"{path}: demonstrations sampled at {rate} Hz, the model learns at {rate_hz} Hz"
             )
-        return [demo[i] for i in range(demo.batch_shape[0])] if demo.batch_shape else [demo]
+        return _unbatched(demo)
     if suffix == ".mcap":
         from ladjax.io.record import compile_demonstration, read_recording
 
