@@ -323,3 +323,53 @@ def test_cli_record_imports_a_can_log(tmp_path):
     )
     assert r.exit_code == 0, r.output
     assert "1 frames (1 valid)" in r.output
+
+
+def test_rx_filter_puts_a_bus_clock_of_its_own_on_the_session_clock():
+    # SocketCAN stamps frames with the kernel's epoch time; the session clock counts from boot.
+    epoch = 1.7e9
+    f = RxFilter(max_age=0.1)
+    d = f.accept(_msg(counter=1, t=epoch), now=5.0)
+    assert d.timestamp == pytest.approx(5.0, abs=1e-6)
+    d = f.accept(_msg(counter=2, t=epoch + 0.02), now=5.025)  # 5 ms in transit
+    assert d.timestamp == pytest.approx(5.02, abs=1e-4)
+    assert f.accept(_msg(counter=3, t=epoch + 0.04), now=5.34) is None  # queued 0.3 s: late
+    # a frame that arrives sooner after its stamp than any before lowers the offset
+    d = f.accept(_msg(counter=4, t=epoch + 0.36), now=5.3595)
+    assert d.timestamp == pytest.approx(5.3595, abs=1e-6)
+    assert (f.stats.ok, f.stats.late) == (3, 1)
+    # the offset may rise by `drift` a second only: after a 10 s silence of the bus a burst
+    # of frames queued all that time is still late
+    assert f.accept(_msg(counter=5, t=epoch + 0.38), now=15.4) is None
+    # a bus on the clock's own time base keeps its timestamps
+    g = RxFilter(max_age=0.1)
+    assert g.accept(_msg(counter=1, t=5.0), now=5.01).timestamp == 5.0 and g.offset == 0.0
+
+
+def test_heartbeat_loss_is_detected_on_a_bus_that_stamps_epoch_time():
+    ch = f"epoch-{uuid.uuid4().hex}"
+    # preserve_timestamps=False: the virtual bus stamps time.time() on send, as a real one would
+    host, chair = (virtual_bus(ch, preserve_timestamps=False) for _ in range(2))
+    try:
+        clock = ManualClock(100.0)
+        link = ChairLink(host, clock)
+        link.set_command([0.5, 0.0], clock.now())
+        chair.send(encode("ChairHeartbeat", {"ChairHB_State": 1}, 0))
+        chair.send(encode("Odometry", {"Odom_Linear": 0.5}, 0))
+        assert link.tick()[0] == pytest.approx(0.5) and not link.faults
+        assert link.odometry.time == pytest.approx(100.0, abs=0.05)  # on the session clock
+        for k in range(1, 20):  # the chair goes silent
+            clock.set(100.0 + 0.01 * k)
+            link.set_command([0.5, 0.0], clock.now())
+            sent = link.tick()
+        assert [f.kind for f in link.faults] == ["heartbeat_lost"]
+        assert np.all(sent == 0.0)
+    finally:
+        host.shutdown()
+        chair.shutdown()
+
+
+def test_a_malformed_command_is_refused_naming_the_field(buses):
+    link = ChairLink(buses[0], ManualClock(0.0))
+    with pytest.raises(ValueError, match=r"command: expected shape \(2,\) \(u_x \[m/s\]"):
+        link.set_command([0.1, 0.2, 0.3], 0.0)

@@ -519,3 +519,131 @@ def test_bad_laser_is_caught_at_the_boundary_or_sanitised():
         runner.close()
         runner.link.bus.shutdown()
         chair.bus.shutdown()
+
+
+class _BusDown(Exception):
+    pass
+
+
+def _spy_sends(runner):
+    sent = []
+    orig = runner.link._send
+    runner.link._send = lambda name, sig: (sent.append((name, dict(sig))), orig(name, sig))[1]
+    return sent
+
+
+@pytest.mark.parametrize("realtime", [False, True])
+def test_an_error_in_a_control_tick_stops_the_chair_and_is_recorded(tmp_path, realtime):
+    cfg = _cfg(
+        tmp_path,
+        duration=3.0,
+        cycle=12.0,
+        realtime=realtime,
+        runner=RunnerConfig(mode="demonstrate"),
+    )
+    runner, chair = build_sim_session(cfg, step=mean_step, state=mean_init())
+    sent = _spy_sends(runner)
+    t_fail = runner.clock.now() + 1.5
+
+    def laser():  # e.g. a ROS subscriber that raises
+        if runner.clock.now() > t_fail:
+            raise RuntimeError("laser driver died")
+        return chair.laser()
+
+    runner.laser = laser
+    try:
+        with pytest.raises(RuntimeError, match="laser driver died"):
+            if realtime:
+                runner.run_realtime(3.0)
+            else:
+                runner.run_lockstep(3.0)
+        moving = [s for n, s in sent if n == "VelocityCommand" and s["Cmd_Linear"] > 0.05]
+        assert moving, "the chair never moved before the error"
+        assert sent[-1] == ("VelocityCommand", {"Cmd_Linear": 0.0, "Cmd_Angular": 0.0})
+        assert "EStop" in [n for n, _ in sent[-3:]]
+        (fault,) = runner.link.faults
+        assert fault.kind == "fault" and "laser driver died" in fault.detail
+        summary = runner.close()
+    finally:
+        runner.link.bus.shutdown()
+        chair.bus.shutdown()
+    rec = read_recording(tmp_path / "s.mcap")
+    assert [f["kind"] for f in rec.faults()] == ["fault"]
+    assert not rec.truncated and rec.summary()["faults"] == summary["faults"]
+
+
+def test_close_finishes_the_recording_when_the_can_interface_fails(tmp_path):
+    runner, chair = build_sim_session(
+        _cfg(tmp_path, duration=1.0), step=mean_step, state=mean_init()
+    )
+    try:
+        runner.run_lockstep(1.0)
+
+        def send(msg):
+            raise _BusDown("CAN interface down (ENETDOWN)")
+
+        runner.link.bus.send = send
+        with pytest.raises(_BusDown):
+            runner.close()
+    finally:
+        runner.link.bus.shutdown()
+        chair.bus.shutdown()
+    rec = read_recording(tmp_path / "s.mcap")
+    assert not rec.truncated
+    summary = rec.summary()
+    assert summary["learner_steps"] == runner.steps and "ENETDOWN" in summary["close_errors"][0]
+
+
+def test_hardware_session_shuts_down_the_bus_it_opened(monkeypatch):
+    import can
+
+    from ladjax.io.clock import MonotonicClock
+    from ladjax.io.falcon.device import DeviceUnavailable
+    from ladjax.io.falcon.sim import SimFirmware
+    from ladjax.io.session import build_hardware_session
+
+    created = []
+    make_bus = can.Bus
+
+    def spy_bus(*args, **kwargs):
+        created.append(make_bus(*args, **kwargs))
+        return created[-1]
+
+    monkeypatch.setattr(can, "Bus", spy_bus)
+    clock = MonotonicClock()
+    user_open = {}
+
+    class Missing:
+        def open(self):
+            raise DeviceUnavailable("demonstrator: no Falcon found")
+
+    def transports(i):
+        if i == 1:
+            return Missing()
+        t = SimFirmware(clock)
+        opened, closed = t.open, t.close
+        t.open = lambda: (user_open.update(now=True), opened())[1]
+        t.close = lambda: (user_open.update(now=False), closed())[1]
+        return t
+
+    kw = dict(firmware="unused", laser=lambda: np.full(15, 4.0), can_interface="virtual")
+    with pytest.raises(DeviceUnavailable):
+        build_hardware_session(
+            mean_step,
+            mean_init(),
+            can_channel=f"hw-{uuid.uuid4().hex}",
+            transport_factory=transports,
+            **kw,
+        )
+    assert user_open == {"now": False}  # the user's Falcon was opened, then closed again
+    assert created[-1]._is_shutdown
+    runner = build_hardware_session(
+        mean_step,
+        mean_init(),
+        can_channel=f"hw-{uuid.uuid4().hex}",
+        transport_factory=lambda i: SimFirmware(clock),
+        **kw,
+    )
+    assert not created[-1]._is_shutdown
+    runner.close()
+    assert created[-1]._is_shutdown

@@ -25,6 +25,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ladjax.io._check import vector
+
 
 class PDGains(NamedTuple):
     """Diagonal PD gains.
@@ -137,8 +139,8 @@ class PairedControllers:
         self, t: float, user_position, demonstrator_position, assist: bool
     ) -> PairedOutput:
         """Forces for both units at time ``t`` [s] given both grips (3,) [m] and the mode."""
-        c_u = np.asarray(user_position, float)
-        c_d = np.asarray(demonstrator_position, float)
+        c_u = vector("user_position", user_position, 3, "[m]")
+        c_d = vector("demonstrator_position", demonstrator_position, 3, "[m]")
         assist = bool(assist)
         if assist != self._mode:
             self._user.reset()

@@ -20,9 +20,12 @@ stamped with the session clock (``log_time`` in ns):
 ``/fault``                 safety faults
 =========================  ===========================================================
 
-The file is chunked and flushed every ``flush_interval`` seconds and at once after a fault,
-so a session that dies (power cut, crash) leaves a file that :func:`read_recording` reads up
-to the last flush: it parses records sequentially and stops quietly at a truncated one.
+The file is chunked and flushed every ``flush_interval`` seconds, and at once after a fault.
+A periodic flush hands the data to the operating system, so a crash of the process loses
+nothing before it; a fault's flush and :meth:`Recorder.close` also ``fsync`` the file to
+the disk, so a power cut loses nothing before them. A file cut short either way reads with
+:func:`read_recording` up to its last complete chunk: it parses records sequentially and
+stops quietly at a truncated one.
 
 :func:`compile_demonstration` turns a recording into the padded arrays of
 :mod:`ladjax.data.demonstration` at 10 Hz: exactly the learner's samples when
@@ -155,6 +158,9 @@ class Recorder:
                 self._last_flush = t
             if flush or t - self._last_flush >= self.flush_interval:
                 self._w.flush()
+                self._file.flush()
+                if flush:
+                    os.fsync(self._file.fileno())
                 self._last_flush = t
                 self.flush_offsets.append(self._file.tell())
 
@@ -188,10 +194,10 @@ class Recorder:
         payload: Mapping[str, Any] | Callable[[], Mapping[str, Any]],
         flush: bool = False,
     ) -> None:
-        """Record ``payload`` on ``topic`` at session time ``t`` [s]; ``flush``: make it durable
-        now (faults). Payload arrays must not be mutated afterwards (threaded mode). A callable
-        payload is evaluated by the writer (off the control loop in threaded mode), e.g. a
-        state digest over immutable JAX arrays."""
+        """Record ``payload`` on ``topic`` at session time ``t`` [s]; ``flush``: write it to
+        the disk now (faults). Payload arrays must not be mutated afterwards (threaded mode).
+        A callable payload is evaluated by the writer (off the control loop in threaded
+        mode), e.g. a state digest over immutable JAX arrays."""
         if self._closed:
             raise RuntimeError(f"recorder for {self.path!r} is closed")
         if self._queue is not None:
@@ -210,8 +216,12 @@ class Recorder:
             self._queue.put(None)
             self._thread.join()
         with self._lock:
-            self._w.finish()
-            self._file.close()
+            try:
+                self._w.finish()
+                self._file.flush()
+                os.fsync(self._file.fileno())
+            finally:
+                self._file.close()
         if self._error is not None:
             raise RuntimeError(f"recording to {self.path!r} failed") from self._error
 

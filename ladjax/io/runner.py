@@ -235,9 +235,17 @@ class HapticLoop:
         self._thread: threading.Thread | None = None
 
     def open(self) -> None:
+        """Open both devices; if the demonstrator's fails, the user's is closed again."""
         self.user.open()
         if self.demonstrator is not None:
-            self.demonstrator.open()
+            try:
+                self.demonstrator.open()
+            except BaseException:
+                try:
+                    self.user.close()
+                except Exception:
+                    pass
+                raise
 
     def close(self) -> None:
         """Stop the thread, zero the forces and close the devices."""
@@ -578,6 +586,10 @@ class Runner:
         config: rates, timeouts, mode.
         recorder: optional recorder for every stream.
         peripherals: callables ticked at the top of each control tick (simulated chair).
+
+    Attributes:
+        close_hooks: callables that :meth:`close` runs after the chair is stopped and
+            before the recording is closed, e.g. shutting down a CAN bus the session opened.
     """
 
     def __init__(
@@ -627,6 +639,8 @@ class Runner:
         self._dtype = np.dtype(self.config.dtype)
         self.stopped = False
         self.realtime = False
+        self.close_hooks: list[Callable[[], None]] = []
+        self._fault_written = False
         self.laser_sanitized = 0
         self.switch_interval = 2e-4
         link.command_timeout = self.config.command_timeout
@@ -662,6 +676,30 @@ class Runner:
     def _fault(self, kind: str, detail: str) -> None:
         if not self.link.faulted:
             self.link.fault(kind, detail)
+
+    def _write_fault(self) -> None:
+        """Record the session's first fault, flushed (once)."""
+        if self.recorder is not None and not self._fault_written and self.link.faults:
+            self._fault_written = True
+            f = self.link.faults[0]
+            self.recorder.write("/fault", f.time, {"kind": f.kind, "detail": f.detail}, flush=True)
+
+    def _emergency_stop(self, err: BaseException) -> None:
+        """A control loop died (an exception in a tick, Ctrl-C): stop the chair and record
+        why, flushed. Every part is guarded, so the caller can re-raise ``err`` itself."""
+        self.stopped = True
+        del self.stats.lateness[len(self.stats.loop) :]  # the failed tick's, if it has one
+        try:
+            if self.link.faulted:
+                self.link.close(repeats=1)  # zero velocity and an e-stop again
+            else:
+                self.link.fault("fault", f"control loop stopped by {err!r}")
+        except Exception:
+            pass  # the bus itself failed: the chair's host-heartbeat watchdog stops it
+        try:
+            self._write_fault()
+        except Exception:
+            pass
 
     def _learner_step(self, now: float, snap: HapticSnapshot) -> None:
         cfg, dt = self.config, self._dtype
@@ -822,14 +860,8 @@ class Runner:
             if self.link.odometry is not None:
                 o = self.link.odometry
                 self.recorder.write("/chair/odometry", now, {"velocity": o.velocity, "t": o.time})
-        if (
-            self.link.faulted
-            and self.recorder is not None
-            and not getattr(self, "_fault_written", False)
-        ):
-            self._fault_written = True
-            f = self.link.faults[0]
-            self.recorder.write("/fault", f.time, {"kind": f.kind, "detail": f.detail}, flush=True)
+        if self.link.faulted:
+            self._write_fault()
         if self.link.faulted and cfg.stop_on_fault:
             self.stopped = True
         loop = time.perf_counter() - t_start
@@ -884,14 +916,18 @@ class Runner:
         n = round(duration * self.config.control_hz)
         self.warmup()
         t0 = self.clock.now()
-        with self.gc:
-            for i in range(n):
-                if self.stopped:
-                    break
-                for j in range(n_sub):
-                    self.clock.set(t0 + (i + (j + 1) / n_sub) * period)
-                    self.haptics.tick()
-                self.tick()
+        try:
+            with self.gc:
+                for i in range(n):
+                    if self.stopped:
+                        break
+                    for j in range(n_sub):
+                        self.clock.set(t0 + (i + (j + 1) / n_sub) * period)
+                        self.haptics.tick()
+                    self.tick()
+        except BaseException as err:
+            self._emergency_stop(err)
+            raise
 
     def run_realtime(
         self, duration: float, should_stop: Callable[[], bool] = lambda: False
@@ -945,6 +981,9 @@ class Runner:
                     if now > t_next + period:
                         t_next = now
                 self._apply_output(block=True)
+        except BaseException as err:
+            self._emergency_stop(err)
+            raise
         finally:
             self.haptics.stop()
             if self._waits is not None:
@@ -1025,12 +1064,35 @@ class Runner:
 
     def close(self) -> dict[str, Any]:
         """Clean shutdown: stop the chair, zero the forces, close devices and the recording.
-        Returns :meth:`summary`."""
-        self.haptics.close()
-        self.link.close()
-        summary = self.summary()
-        summary["state_digest"] = state_digest(self.state)
-        summary["initial_digest"] = self.initial_digest
+        Returns :meth:`summary`.
+
+        Every part runs even when an earlier one fails (a CAN interface that went down, a
+        device that vanished): the recording is always finished, with the summary or with
+        the errors in its place. The first error is raised afterwards.
+        """
+        errors: list[BaseException] = []
+
+        def attempt(fn, *args):
+            try:
+                return fn(*args)
+            except Exception as err:
+                errors.append(err)
+                return None
+
+        attempt(self.link.close)
+        attempt(self.haptics.close)
+        for hook in self.close_hooks:
+            attempt(hook)
+        summary = attempt(self.summary)
+        if summary is None:
+            summary = {"close_errors": [repr(e) for e in errors]}
+        else:
+            summary["state_digest"] = attempt(state_digest, self.state)
+            summary["initial_digest"] = self.initial_digest
+            if errors:
+                summary["close_errors"] = [repr(e) for e in errors]
         if self.recorder is not None:
-            self.recorder.close(summary, self.clock.now())
+            attempt(self.recorder.close, summary, self.clock.now())
+        if errors:
+            raise errors[0]
         return summary

@@ -184,10 +184,12 @@ def run_sim_session(
         else:
             runner.run_lockstep(cfg.duration)
     finally:
-        summary = runner.close()
-        chair.tick()
-        for bus in (runner.link.bus, chair.bus):
-            bus.shutdown()
+        try:
+            summary = runner.close()
+            chair.tick()
+        finally:
+            for bus in (runner.link.bus, chair.bus):
+                bus.shutdown()
     summary["chair"] = {
         "pose": chair.pose.tolist(),
         "velocity": chair.velocity.tolist(),
@@ -249,7 +251,8 @@ def build_hardware_session(
     demo = None
     if demonstrator_index is not None and cfg.mode == "demonstrate":
         demo = FalconDevice(transport(demonstrator_index), clock=clock, name="demonstrator")
-    if bus is None:
+    owns_bus = bus is None
+    if owns_bus:
         bus = can.Bus(interface=can_interface, channel=can_channel)
     rec = (
         Recorder(record, {"backend": "hardware", "mode": cfg.mode}, threaded=True)
@@ -265,11 +268,15 @@ def build_hardware_session(
         recorder=rec,
     )
     link = ChairLink(bus, clock)
-    runner = Runner(step, state, haptics, link, laser, clock, cfg, recorder=rec)
     try:
+        runner = Runner(step, state, haptics, link, laser, clock, cfg, recorder=rec)
         haptics.open()
-    except Exception:
+    except BaseException:
         if rec is not None:
             rec.close()
+        if owns_bus:
+            bus.shutdown()
         raise
+    if owns_bus:
+        runner.close_hooks.append(bus.shutdown)
     return runner

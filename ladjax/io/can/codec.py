@@ -76,7 +76,8 @@ class Decoded(NamedTuple):
         name: message name from the DBC (``"Odometry"`` ...).
         signals: physical signal values (SI units), counter and checksum removed.
         counter: the 4-bit rolling counter.
-        timestamp: the frame's timestamp [s] (bus or recording time).
+        timestamp: the frame's timestamp [s]: the bus's or the recording's from
+            :func:`decode`, on the receiver's clock from :meth:`RxFilter.accept`.
     """
 
     name: str
@@ -245,21 +246,58 @@ class RxStats:
 class RxFilter:
     """Validate received frames: garbage, duplicates, late frames and counter gaps.
 
+    Frame timestamps are mapped onto the caller's clock (the ``now`` given to
+    :meth:`accept`) before they are judged or returned. A bus whose first frame is stamped
+    within ``same_base_within`` of ``now`` shares the clock's time base (a simulated chair,
+    a virtual bus opened with ``preserve_timestamps=True``, a log replayed on its own
+    times), and its timestamps are used as they are. Otherwise the bus keeps a clock of its
+    own: SocketCAN, for one, stamps frames with the kernel's epoch time while the session
+    clock counts from boot. Its frames are then placed at ``timestamp + offset``, with
+    ``offset`` the smallest ``now - timestamp`` seen so far (the least-delayed frame is
+    taken to have arrived at once), allowed to rise by ``drift`` seconds a second so that
+    it follows the two clocks drifting apart. Without that mapping a heartbeat stamped in
+    epoch time would look 1.8e9 s younger than ``now`` forever.
+
     Args:
-        max_age: a frame whose timestamp is older than ``now - max_age`` is late [s].
+        max_age: a frame that is older than ``max_age`` on arrival is late [s].
+        same_base_within: how far the first frame's timestamp may be from ``now`` for the
+            bus to count as sharing the clock's time base [s].
+        drift: how fast the offset of a bus with its own clock may rise [s/s]; 1e-3 is
+            20 times the worst crystal's drift and delays detecting a stall of ``S``
+            seconds by ``drift * S``.
     """
 
     max_age: float = 0.1
+    same_base_within: float = 10.0
+    drift: float = 1e-3
     stats: RxStats = field(default_factory=RxStats)
+    offset: float | None = field(default=None, init=False)
+    """Seconds added to a frame's timestamp to put it on the caller's clock (``None``
+    before the first frame; 0 for a bus on the clock's own time base)."""
+    _foreign: bool = field(default=False, init=False, repr=False)
+    _t_offset: float = field(default=0.0, init=False, repr=False)
     _last: dict[int, tuple[int, bytes, float]] = field(default_factory=dict, repr=False)
 
+    def _host_time(self, stamp: float, now: float) -> float:
+        lag = now - stamp
+        if self.offset is None:
+            self._foreign = not abs(lag) <= self.same_base_within
+            self.offset = lag if self._foreign else 0.0
+        elif self._foreign:
+            rise = self.drift * max(now - self._t_offset, 0.0)
+            self.offset = min(self.offset + rise, lag)
+        self._t_offset = now
+        return stamp + self.offset
+
     def accept(self, message, now: float) -> Decoded | None:
-        """Return the decoded frame, or ``None`` (and count why) if it must be discarded."""
+        """Return the decoded frame with its timestamp on the caller's clock, or ``None``
+        (and count why) if it must be discarded."""
         try:
             d = decode(message)
         except CanFrameError as err:
             setattr(self.stats, err.kind, getattr(self.stats, err.kind) + 1)
             return None
+        host_t = self._host_time(float(d.timestamp), now)
         key = message.arbitration_id
         data = bytes(message.data)
         last = self._last.get(key)
@@ -273,11 +311,11 @@ class RxFilter:
                 self._last[key] = (d.counter, data, lts)
                 return None
             self.stats.dropped += (d.counter - counter - 1) & 0xF
-        if now - d.timestamp > self.max_age:
+        if now - host_t > self.max_age:
             # it arrived (so it is not a drop) but too late to use
             self.stats.late += 1
             self._last[key] = (d.counter, data, last[2] if last else d.timestamp)
             return None
         self._last[key] = (d.counter, data, d.timestamp)
         self.stats.ok += 1
-        return d
+        return d._replace(timestamp=host_t)

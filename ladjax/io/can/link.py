@@ -21,6 +21,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ladjax.io._check import vector
 from ladjax.io.can.codec import ESTOP_REASONS, NODE_STATES, Decoded, RxFilter, _layouts, encode
 from ladjax.io.clock import Clock
 
@@ -110,7 +111,7 @@ class ChairLink:
     def set_command(self, command, source_time: float) -> None:
         """Give the command ``(u_x [m/s], u_theta [rad/s])`` computed from inputs sampled at
         ``source_time`` [s]; it is sent on the following ticks while younger than the timeout."""
-        cmd = np.asarray(command, float).reshape(2)
+        cmd = vector("command", command, 2, "(u_x [m/s], u_theta [rad/s])")
         if not np.all(np.isfinite(cmd)):
             self.fault("fault", f"non-finite command {cmd.tolist()}")
             return
