@@ -9,6 +9,7 @@ import gc
 import uuid
 from typing import NamedTuple
 
+import click
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -220,6 +221,14 @@ def test_default_policy_is_the_table1_lad_model():
     assert build_model(None, None, None, None, ["how_l_user=0.5", "rebuild=sites"])[
         0
     ].config == LADConfig().replace(how_l_user=0.5, rebuild="sites")
+    for word in ("False", "false"):  # Python's spelling too: "False" is a truthy string
+        assert build_model(None, None, None, None, [f"adapt={word}"])[0].config.adapt is False
+    with pytest.raises(click.BadParameter, match="k_max") as err:
+        build_model(None, 0, None, None)
+    assert err.value.param_hint == "--k-max"
+    with pytest.raises(click.BadParameter, match="with_assistant: expected a bool") as err:
+        build_model(None, None, None, None, ["with_assistant=yes"])
+    assert err.value.param_hint == "--set"
     runner, chair = build_sim_session(_cfg(duration=0.1))
     try:
         assert runner.model is not None and runner.model.config == LADConfig()

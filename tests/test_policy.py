@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 import os
 import subprocess
 import sys
@@ -17,6 +18,7 @@ from conftest import compile_count
 
 from ladjax import data, mixture, policy
 from ladjax.data import EnvironmentState, Label, Observation, UserState
+from ladjax.data.npzfile import _HEADER
 
 SMALL = dict(capacity=12, k_max=4, tau=5)
 
@@ -63,6 +65,22 @@ def test_config_defaults_are_table_1():
 def test_config_rejects_bad_values_naming_the_field(changes, match):
     with pytest.raises(ValueError, match=match):
         policy.LADConfig().replace(**changes)
+
+
+@pytest.mark.parametrize("field", ["adapt", "with_assistant"])
+def test_config_flags_must_be_bools(field):
+    with pytest.raises(TypeError, match=rf"{field}: expected a bool"):
+        policy.LADConfig().replace(**{field: "False"})  # a truthy string
+
+
+def test_only_traced_fields_vary_per_configuration():
+    cfg = policy.LADConfig(**SMALL)
+    assert {"w_h", "eps", "rho", "when_w_gen", "how_amplitude"} <= set(policy.TRACED_FIELDS)
+    for field in ("assist_max_var", "k_max", "rate_hz", "adapt"):
+        with pytest.raises(ValueError, match=rf"{field}: not a traced hyper-parameter"):
+            policy.grid(cfg, **{field: [0.1, 1.0]})
+        with pytest.raises(ValueError, match=field):
+            cfg.params(**{field: 1.0})
 
 
 # ---------------------------------------------------------------------------------------------
@@ -245,6 +263,14 @@ def test_non_finite_inputs_are_held_not_learned_and_never_corrupt_the_model():
     s3, _ = model.step(s2, _obs(1), Label(h=np.True_, a=np.full(2, np.nan, np.float32)))
     assert all(np.isfinite(np.asarray(v)).all() for v in jax.tree.leaves(s3.how.experts))
     assert int(s3.how.experts.gp.n_skipped.sum()) >= 1
+    assert int(s3.n_help) == int(s2.n_help)  # the regressor's schedule counts what it learned
+    # A NaN assist flag is no label: not learned as "no help", not counted.
+    s4, _ = model.step(s3, _obs(0), Label(h=np.float32(np.nan), a=np.ones(2, np.float32)))
+    assert int(s4.n_labelled) == int(s3.n_labelled) and int(s4.n_help) == int(s3.n_help)
+    np.testing.assert_array_equal(s4.when.experts.gp.mean, s3.when.experts.gp.mean)
+    np.testing.assert_array_equal(s4.when.experts.gp.size, s3.when.experts.gp.size)
+    fresh, _ = model.step(model.init(), _obs(0), Label(h=np.float32(np.nan), a=np.ones(2)))
+    assert policy.count_experts(fresh) == (0, 0)
 
 
 def test_log_likelihood_is_equation_1():
@@ -521,6 +547,24 @@ def test_truncated_foreign_and_mismatched_model_files_give_clear_errors(tmp_path
     np.savez(tmp_path / "counts.npz", **arrays)
     with pytest.raises(ValueError, match=r"when\.experts: BV counts"):
         policy.load_model(tmp_path / "counts.npz")
+    # a corrupt header: every defect named, with the path
+    for name, edit in [
+        ("nodtype", lambda h: {k: v for k, v in h.items() if k != "dtype"}),
+        ("dtype", lambda h: {**h, "dtype": "int32"}),
+        ("version", lambda h: {**h, "version": "1a"}),
+        ("list", lambda h: [h]),
+    ]:
+        with np.load(path) as z:
+            arrays = dict(z)
+        header = json.loads(bytes(arrays[_HEADER]).decode())
+        arrays[_HEADER] = np.frombuffer(json.dumps(edit(header)).encode(), np.uint8)
+        np.savez(tmp_path / f"{name}.npz", **arrays)
+        with pytest.raises(ValueError, match=rf"{name}\.npz: (the model's dtype|corrupt header)"):
+            policy.load_model(tmp_path / f"{name}.npz")
+    # a state of another config is refused when saving, not when loading
+    with pytest.raises(ValueError, match=r"state: leaf \.how\.active: expected bool\(5,\)"):
+        policy.save_model(tmp_path / "other_config.npz", cfg.replace(k_max=5), state)
+    assert not (tmp_path / "other_config.npz").exists()
 
 
 def test_confidence_gate_stops_takeovers_at_the_edge_of_the_data():

@@ -54,6 +54,12 @@ def test_auc_label_encodings_agree():
     assert float(auc(scores, jnp.where(as_bool, 1.0, -1.0))) == ref
 
 
+@pytest.mark.parametrize("labels", [np.ones(1), np.ones((4, 1)), np.ones(3)])
+def test_auc_refuses_labels_of_another_shape(labels):
+    with pytest.raises(ValueError, match=r"labels: expected shape \(4,\)"):
+        auc(np.arange(4.0), labels)
+
+
 def test_auc_infinite_scores_are_counted():
     # a +inf negative must not be confused with the +inf padding of the sorted negatives
     scores = jnp.array([jnp.inf, jnp.inf, 0.0, -jnp.inf])

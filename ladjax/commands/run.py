@@ -156,12 +156,19 @@ def session_options(f):
     return f
 
 
+_PYTHON_WORDS = {"True": True, "False": False, "None": None}
+
+
 def _parse_overrides(overrides) -> dict:
     out = {}
     for item in overrides:
         key, sep, value = item.partition("=")
         if not sep or not key:
             raise click.BadParameter(f"expected FIELD=VALUE, got {item!r}", param_hint="--set")
+        word = value.strip()
+        if word in _PYTHON_WORDS:  # adapt=False reads as Python would
+            out[key.strip()] = _PYTHON_WORDS[word]
+            continue
         try:
             out[key.strip()] = json.loads(value)
         except json.JSONDecodeError:
@@ -187,17 +194,16 @@ def build_model(model_path, k_max, capacity, adapt, overrides=()):
             raise click.ClickException(str(err)) from err
         return lad_model(config), state
     changes = _parse_overrides(overrides)
-    changes.update(
-        {
-            k: v
-            for k, v in {"k_max": k_max, "capacity": capacity, "adapt": adapt}.items()
-            if v is not None
-        }
-    )
+    options = {"k_max": k_max, "capacity": capacity, "adapt": adapt}
+    changes.update({k: v for k, v in options.items() if v is not None})
     try:
         config = LADConfig().replace(**changes)
     except (TypeError, ValueError) as err:
-        raise click.BadParameter(str(err), param_hint="--set") from err
+        field = str(err).partition(":")[0]
+        hint = "--set"
+        if options.get(field) is not None:
+            hint = {"k_max": "--k-max", "capacity": "--capacity"}.get(field, "--adapt")
+        raise click.BadParameter(str(err), param_hint=hint) from err
     return lad_model(config), None
 
 

@@ -69,9 +69,16 @@ def read_npz(
         header = json.loads(bytes(data.pop(_HEADER)).decode())
     except (UnicodeDecodeError, json.JSONDecodeError) as err:
         raise ValueError(f"{path}: corrupt header in {what} file") from err
+    if not isinstance(header, dict):
+        raise ValueError(f"{path}: corrupt header in {what} file (not a JSON object)")
     if header.get("format") != fmt:
         raise ValueError(f"{path}: not a ladjax {what} file (format {header.get('format')!r})")
-    if int(header.get("version", -1)) > version:
+    file_version = header.get("version")
+    if not isinstance(file_version, int) or isinstance(file_version, bool):
+        raise ValueError(
+            f"{path}: corrupt header in {what} file (version {file_version!r}, expected an int)"
+        )
+    if file_version > version:
         raise ValueError(
             f"{path}: {what} format version {header['version']} is newer than this ladjax "
             f"supports ({version}); upgrade ladjax"

@@ -19,6 +19,7 @@ packed state with fewer arrays to pass per call::
 from ladjax.policy.checkpoint import config_from_dict, config_to_dict, load_model, save_model
 from ladjax.policy.config import (
     HOW_TO_HELP,
+    TRACED_FIELDS,
     WHEN_TO_HELP,
     ExpertDefaults,
     LADConfig,
@@ -42,6 +43,7 @@ from ladjax.policy.sweeps import SweepResult, batched_init, batched_step, grid, 
 
 __all__ = [
     "HOW_TO_HELP",
+    "TRACED_FIELDS",
     "WHEN_TO_HELP",
     "ExpertDefaults",
     "LADConfig",

@@ -49,11 +49,13 @@ def _derived(path) -> bool:
     return any(getattr(key, "name", None) == "route_basis" for key in path)
 
 
+def _leaves_of(tree) -> dict:
+    flat, _ = jax.tree_util.tree_flatten_with_path(tree)
+    return {jax.tree_util.keystr(path): leaf for path, leaf in flat if not _derived(path)}
+
+
 def _leaves(state: LADState) -> dict[str, np.ndarray]:
-    flat, _ = jax.tree_util.tree_flatten_with_path(unstacked(state))
-    return {
-        jax.tree_util.keystr(path): np.asarray(leaf) for path, leaf in flat if not _derived(path)
-    }
+    return {k: np.asarray(v) for k, v in _leaves_of(unstacked(state)).items()}
 
 
 def _sync_routing(config: LADConfig, state: LADState) -> LADState:
@@ -66,6 +68,8 @@ def save_model(path: str | os.PathLike, config: LADConfig, state: LADState) -> N
 
     Raises:
         TypeError: if ``config``/``state`` are not a :class:`LADConfig`/:class:`LADState`.
+        ValueError: if ``state`` is batched or is not of the structure ``config`` implies
+            (the message names the first mismatching leaf).
     """
     if not isinstance(config, LADConfig):
         raise TypeError(f"config: expected ladjax.policy.LADConfig, got {type(config).__name__}")
@@ -74,6 +78,21 @@ def save_model(path: str | os.PathLike, config: LADConfig, state: LADState) -> N
     if np.ndim(state.w_h) != 0:
         raise ValueError("state: expected one (unbatched) model; save a sweep's models one by one")
     arrays = _leaves(state)
+    # the file must load back: check the state against the structure `config` implies
+    dtype = np.asarray(state.w_h).dtype
+    expected = jax.eval_shape(
+        lambda params: _leaves_of(unstacked(init(config, params))), config.params(dtype)
+    )
+    if set(expected) != set(arrays):
+        missing = sorted(set(expected) ^ set(arrays))
+        raise ValueError(f"state: its leaves do not match the config's (e.g. {missing[0]})")
+    for name, ref in expected.items():
+        got = arrays[name]
+        if got.shape != ref.shape or got.dtype != ref.dtype:
+            raise ValueError(
+                f"state: leaf {name}: expected {ref.dtype}{tuple(ref.shape)} for this config, "
+                f"got {got.dtype}{got.shape} (a state of another config?)"
+            )
     header = {
         "format": FORMAT,
         "version": FORMAT_VERSION,
@@ -100,8 +119,14 @@ def load_model(path: str | os.PathLike) -> tuple[LADConfig, LADState]:
         config = config_from_dict(header["config"])
     except (KeyError, TypeError, ValueError) as err:
         raise ValueError(f"{path}: the model's config cannot be read: {err}") from err
+    try:
+        dtype = np.dtype(header["dtype"])
+        if dtype.kind != "f":
+            raise TypeError(f"not a float dtype: {dtype}")
+    except (KeyError, TypeError) as err:
+        raise ValueError(f"{path}: the model's dtype cannot be read: {err!r}") from err
     # Files name the experts' arrays leaf by leaf (the unpacked view), whatever the storage.
-    template = unstacked(init(config, config.params(np.dtype(header["dtype"]))))
+    template = unstacked(init(config, config.params(dtype)))
     flat, treedef = jax.tree_util.tree_flatten_with_path(template)
     leaves = []
     for key_path, ref in flat:

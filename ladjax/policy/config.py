@@ -109,7 +109,9 @@ class LADConfig:
         rate_hz: the learner's sample rate [Hz] (10 in the paper; faster loops decimate).
         assist_max_var: optional confidence gate (not in the paper; default off): assist only
             where the How-to-Help latent variance ``V[f(x)]`` is below this fraction of the
-            regressor's prior ``sigma_f^2`` (``how.amplitude``). Near the edge of the data the
+            regressor's prior ``sigma_f^2`` (``how.amplitude``: the static value, so a
+            sweep over ``how_amplitude`` keeps this config's threshold in every
+            configuration). Near the edge of the data the
             probit ``p`` can sit a hair above 0.5 while the action has shrunk to zero; the
             paper's rule then takes over with a stop. How strict to be depends on the data:
             in the Fig. 3a closed loop (models after one demonstration) ``0.5`` also cut the
@@ -135,6 +137,10 @@ class LADConfig:
     assist_max_var: float | None = None
 
     def __post_init__(self):
+        for name in ("with_assistant", "adapt"):
+            v = getattr(self, name)
+            if not isinstance(v, bool | np.bool_):
+                raise TypeError(f"{name}: expected a bool (True or False), got {v!r}")
         for name in ("capacity", "tau", "k_max"):
             v = getattr(self, name)
             if not isinstance(v, int | np.integer) or isinstance(v, bool) or v < 1:
@@ -193,7 +199,20 @@ class LADConfig:
 
         Args:
             dtype: float dtype of every leaf (default JAX's float: float32 unless x64 is on).
+
+        Raises:
+            ValueError: an override names a field that is not traced (see
+                :data:`TRACED_FIELDS`): a static field such as ``k_max`` or
+                ``assist_max_var`` belongs in :meth:`replace`, and changing it means another
+                compiled program, not another value.
         """
+        static = sorted(set(overrides) - set(TRACED_FIELDS))
+        if static:
+            raise ValueError(
+                f"{', '.join(static)}: not a traced hyper-parameter, so it cannot be given "
+                f"per configuration (traced: {', '.join(TRACED_FIELDS)}); use "
+                "LADConfig.replace for a static field"
+            )
         cfg = self.replace(**overrides) if overrides else self
         dtype = jnp.result_type(float) if dtype is None else dtype
         return LADParams(
@@ -203,6 +222,16 @@ class LADConfig:
             w_gen_how=jnp.asarray(cfg.how.w_gen, dtype),
             w_h=jnp.asarray(cfg.w_h, dtype),
         )
+
+
+TRACED_FIELDS: tuple[str, ...] = (
+    "w_h",
+    "eps",
+    "rho",
+    *(f"{m}_{f.name}" for m in ("when", "how") for f in dataclasses.fields(ExpertDefaults)),
+)
+"""The fields :meth:`LADConfig.params` (and so :func:`ladjax.policy.grid`) can set per
+configuration: they become traced values, so every setting runs in one compiled program."""
 
 
 class LADParams(NamedTuple):

@@ -136,7 +136,8 @@ def _inputs(config: LADConfig, x: Float[Array, " n"]) -> tuple[Observation, Labe
     )
     if x.shape[0] == config.dim:
         return obs, None
-    return obs, Label(h=x[config.dim] > 0, a=x[config.dim + 1 : config.dim + 3])
+    # h stays a float, so that a NaN flag reaches `step` as "no label" (NaN > 0 is False)
+    return obs, Label(h=x[config.dim], a=x[config.dim + 1 : config.dim + 3])
 
 
 def _flat(out: PolicyOutput, dtype) -> Float[Array, " n"]:

@@ -67,6 +67,12 @@ def auc(
     scores = jnp.asarray(scores)
     scores = scores.astype(jnp.result_type(scores.dtype, float))
     labels = jnp.asarray(labels)
+    if scores.ndim != 1:
+        raise ValueError(f"scores: expected shape (N,) (one score a sample), got {scores.shape}")
+    if labels.shape != scores.shape:
+        raise ValueError(
+            f"labels: expected shape {scores.shape} (that of scores), got {labels.shape}"
+        )
     valid = _valid(mask, scores.shape[0])
     pos = (labels > 0) & valid
     neg = (labels <= 0) & valid

@@ -204,10 +204,14 @@ def step(
     n_labelled, n_help = state.n_labelled, state.n_help
     if label is not None:
         label = validate_label(label, batch_shape=())
-        h = jnp.asarray(label.h) > 0
+        h_raw = jnp.asarray(label.h)
+        # a NaN flag is no label at all (NaN > 0 would read as "no help")
+        h_ok = jnp.isfinite(h_raw) if jnp.issubdtype(h_raw.dtype, jnp.floating) else True
+        h = h_raw > 0
         a = label.a.astype(dtype)
+        a_ok = jnp.all(jnp.isfinite(a))
         # A held (non-finite) input is not learned from: a NaN target makes the experts skip.
-        y = jnp.where(win.valid, jnp.where(h, 1.0, -1.0), jnp.nan).astype(dtype)
+        y = jnp.where(win.valid & h_ok, jnp.where(h, 1.0, -1.0), jnp.nan).astype(dtype)
         # Nor is a sample on which a mixture's own prediction came out non-finite. Making the
         # targets depend on the predictions also orders every read of the experts before
         # their in-place update: without it XLA copies both mixtures' bases and covariances
@@ -220,8 +224,9 @@ def step(
         when_state, _ = when.update(state.when, x, y, step=state.n_labelled, rows=rows[0])
         learn_how = h & win.valid
         how_state, _ = how.update(state.how, x, a, step=state.n_help, rows=rows[1], learn=learn_how)
-        n_labelled = n_labelled + win.valid.astype(jnp.int32)
-        n_help = n_help + learn_how.astype(jnp.int32)
+        # the counters drive the experts' shared schedules: a skipped sample does not count
+        n_labelled = n_labelled + (win.valid & h_ok).astype(jnp.int32)
+        n_help = n_help + (learn_how & a_ok).astype(jnp.int32)
 
     new = LADState(
         window=window,
