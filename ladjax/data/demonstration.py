@@ -133,12 +133,12 @@ def demonstration(
         raise ValueError("observation: expected a time axis, leaves of shape (..., T, k)")
     lab = validate_label(label, batch_shape=lead)
     if time is None:
-        time = jnp.broadcast_to(jnp.arange(lead[-1]) / rate_hz, lead)
+        time = np.broadcast_to(np.arange(lead[-1]) / rate_hz, lead)
     time = check_array("time", time, (), units="[s]")
     if time.shape != lead:
         raise ValueError(f"time: expected shape {lead} [s], got {time.shape}")
     if mask is None:
-        mask = jnp.ones(lead, bool)
+        mask = np.ones(lead, bool)
     mask = check_array("mask", mask, (), kind="bool")
     if mask.shape != lead:
         raise ValueError(f"mask: expected shape {lead} (bool), got {mask.shape}")
@@ -160,6 +160,13 @@ def pad_to(demo: Demonstration, length: int) -> Demonstration:
     compiled with stale ticks masked out has them); the steps after it repeat it, masked and
     with ``h`` false.
     """
+    return jax.device_put(_pad_host(demo, length))
+
+
+def _pad_host(demo: Demonstration, length: int) -> Demonstration:
+    """:func:`pad_to` in numpy (leaves are numpy arrays): eager ``jnp`` indexing, and even
+    ``jnp.asarray``, compiles small programs for every new length (about 0.7 s a
+    demonstration on a CPU); numpy and one ``device_put`` compile nothing."""
     if demo.batch_shape:
         raise ValueError("pad_to: expected an unbatched Demonstration (mask of shape (T,))")
     t = demo.n_steps
@@ -170,12 +177,8 @@ def pad_to(demo: Demonstration, length: int) -> Demonstration:
     real = np.flatnonzero(np.asarray(demo.mask))
     last = int(real[-1]) if real.size else 0
     idx = np.minimum(np.arange(length), last)
-
-    def take(x):
-        return jnp.asarray(x)[idx]
-
-    padded = jax.tree_util.tree_map(take, demo)
-    mask = jnp.asarray(demo.mask)[idx] & (jnp.arange(length) <= last)
+    padded = jax.tree_util.tree_map(lambda x: np.asarray(x)[idx], demo)
+    mask = padded.mask & (np.arange(length) <= last)
     return dataclasses.replace(
         padded, mask=mask, label=padded.label._replace(h=padded.label.h & mask)
     )
@@ -196,8 +199,8 @@ def stack_demonstrations(
         )
     n_real = [int(np.asarray(d.mask).sum()) for d in demos]
     length = max(d.n_steps for d in demos) if length is None else length
-    padded = [pad_to(dataclasses.replace(d, metadata=()), length) for d in demos]
-    stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *padded)
+    padded = [_pad_host(dataclasses.replace(d, metadata=()), length) for d in demos]
+    stacked = jax.device_put(jax.tree_util.tree_map(lambda *xs: np.stack(xs), *padded))
     common = dict(demos[0].metadata)
     for d in demos[1:]:
         m = d.meta

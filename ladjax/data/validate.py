@@ -56,6 +56,7 @@ def check_array(
     """
     if value is None:
         raise ValueError(f"{name}: missing (expected an array of shape {_fmt(trailing)} {units})")
+    host = False
     if not isinstance(value, jax.Array | Tracer):
         np_value = np.asarray(value)
         if np_value.dtype.kind not in "biuf":
@@ -64,10 +65,17 @@ def check_array(
                 f"got {np_value.dtype}"
             )
         value = np_value
-    try:
-        arr = jnp.asarray(value)
-    except TypeError as err:
-        raise TypeError(f"{name}: expected an array, got {type(value).__name__}") from err
+        # Host arrays are checked and converted in numpy and put on the device once: eager
+        # jnp (even jnp.asarray) compiles a small program for every new shape, 15-70 ms
+        # each. Python scalars keep jnp's weak type.
+        host = np_value.ndim > 0
+    if host:
+        arr = value.astype(jax.dtypes.canonicalize_dtype(value.dtype), copy=False)
+    else:
+        try:
+            arr = jnp.asarray(value)
+        except TypeError as err:
+            raise TypeError(f"{name}: expected an array, got {type(value).__name__}") from err
     dt = arr.dtype
     if kind == "float":
         if not (jnp.issubdtype(dt, jnp.floating) or jnp.issubdtype(dt, jnp.integer)):
@@ -94,7 +102,7 @@ def check_array(
         raise ValueError(
             f"{name}: expected shape {want}{' ' + units if units else ''}, got {tuple(shape)}"
         )
-    return arr
+    return jax.device_put(arr) if host else arr
 
 
 def _fmt(trailing: Sequence[int | None]) -> str:
