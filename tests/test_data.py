@@ -1,6 +1,8 @@
 """ladjax.data: observation validation, window buffer, demonstrations and their files."""
 
 import dataclasses
+import os
+import stat
 
 import jax
 import jax.numpy as jnp
@@ -240,3 +242,67 @@ def test_building_and_padding_demonstrations_of_new_lengths_compiles_nothing():
     assert isinstance(stacked.mask, jax.Array) and stacked.observation.user.velocity.dtype == (
         jnp.result_type(float)
     )
+
+
+def _stream(n, seed=0):
+    rng = np.random.default_rng(seed)
+    obs = Observation(
+        UserState(rng.normal(size=(n, 2)), rng.normal(size=(n, 2))),
+        EnvironmentState(rng.uniform(0.2, 4.0, size=(n, 15))),
+    )
+    return obs, Label(h=rng.random(n) < 0.3, a=rng.normal(size=(n, 2)))
+
+
+def test_demonstration_values_that_shapes_cannot_catch(tmp_path):
+    obs, lab = _stream(5)
+    h = np.array([0.0, np.nan, 1.0, 0.0, 1.0])
+    d = data.demonstration(obs, lab._replace(h=h))
+    # a NaN flag is no label: masked, not read as "helped"
+    np.testing.assert_array_equal(np.asarray(d.label.h), [False, False, True, False, True])
+    np.testing.assert_array_equal(np.asarray(d.mask), [True, False, True, True, True])
+    with pytest.raises(ValueError, match=r"label\.h: expected 0/1 .* got 0\.3"):
+        data.demonstration(obs, lab._replace(h=np.array([0, 0.3, 1, 0, 1])))
+    with pytest.raises(ValueError, match="mask: expected 0/1"):
+        data.demonstration(obs, lab, mask=np.full(5, 0.5))
+    with pytest.raises(ValueError, match="time: expected finite"):
+        data.demonstration(obs, lab, time=np.array([0, 0.1, np.nan, 0.3, 0.4]))
+    with pytest.raises(ValueError, match="time: expected non-decreasing"):
+        data.demonstration(obs, lab, time=np.array([0, 0.1, 0.05, 0.3, 0.4]))
+    for rate in (0.0, -10.0, float("nan")):
+        with pytest.raises(ValueError, match="rate_hz"):
+            data.demonstration(obs, lab, rate_hz=rate)
+    with pytest.raises(TypeError, match=r"metadata: keys must be str, got int"):
+        data.demonstration(obs, lab, metadata={1: 2})
+    with pytest.raises(TypeError, match="length: expected an int"):
+        data.pad_to(data.demonstration(obs, lab), 8.0)
+
+
+def test_demonstration_files_keep_their_metadata_and_the_users_umask(tmp_path):
+    obs, lab = _stream(6)
+    meta = {"pairs": ((1, 2), (3, 4)), "seed": np.int64(3), "gain": np.float32(0.5)}
+    d = data.demonstration(obs, lab, metadata=meta)
+    path = tmp_path / "d.npz"
+    old = os.umask(0o022)
+    try:
+        data.save_demonstrations(path, d)
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(os.stat(path).st_mode) == 0o644  # not owner-only
+    back = data.load_demonstrations(path)
+    assert back.meta["pairs"] == ((1, 2), (3, 4)) and back.meta["seed"] == 3
+    assert back.metadata == d.metadata
+
+
+def test_stacking_refuses_mixed_rates_and_file_errors_name_the_file(tmp_path):
+    a = data.demonstration(*_stream(5), rate_hz=10.0)
+    b = data.demonstration(*_stream(5), rate_hz=20.0)
+    with pytest.raises(ValueError, match=r"sample rates differ \(\[10\.0, 20\.0\] Hz\)"):
+        data.stack_demonstrations([a, b])
+    path = tmp_path / "bad.npz"
+    data.save_demonstrations(path, a)
+    with np.load(path) as z:
+        arrays = dict(z)
+    arrays["environment.laser"] = arrays["environment.laser"][:, :14]
+    np.savez(path, **arrays)
+    with pytest.raises(ValueError, match=r"bad\.npz: .*environment\.laser: expected shape"):
+        data.load_demonstrations(path)

@@ -107,6 +107,9 @@ def test_impaired_rollout_commands(env):
     np.testing.assert_allclose(
         np.asarray(base.records.observation.user.command), np.asarray(base.records.desired)
     )
+    # start_offset 0: the chair starts on the line, and its first lap is still timed
+    first = float(np.asarray(rollout_mod.lap_times(base.final))[0])
+    assert 30.0 < first < T * 0.1, first
 
 
 def _zone_mask(env, progress, kinds):
@@ -252,3 +255,9 @@ def test_rollout_input_validation(env):
         batched_rollout(env, episode_params(), 5)
     with pytest.raises(ValueError, match="unbatched"):
         rollout(env, randomized_params(0, 2), 5)
+    with pytest.raises(ValueError, match=r"n_laps: at most SimConfig.max_laps = 3"):
+        rollout(env, episode_params(n_laps=4), 5)
+    with pytest.raises(ValueError, match=r"assist: the hook must return .* command \(3,\)"):
+        rollout(
+            env, episode_params(), 5, assist=lambda s, o: (s, True, jnp.zeros(3)), assist_state=0
+        )

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import jax
 import numpy as np
 import pytest
 
@@ -157,6 +158,27 @@ def test_config_validation():
     p = randomized_params(3, 5, "impaired")
     assert p.v_max.shape == (5,) and bool(p.impaired.all()) and not bool(p.demonstrator.any())
     assert SimConfig().timestep == pytest.approx(0.025)
+    # drawn fields given as fixed values used to be dropped silently
+    for field in ("v_max", "start_offset", "seed"):
+        with pytest.raises(ValueError, match=rf"{field}: drawn per episode"):
+            randomized_params(0, 3, **{field: 1})
+    fixed = randomized_params(0, 3, v_max_range=(0.3, 0.3), start_offset_range=(1.0, 1.0))
+    np.testing.assert_allclose(np.asarray(fixed.v_max), 0.3)
+    np.testing.assert_allclose(np.asarray(fixed.start_offset), 1.0)
+    # numpy ints are ints
+    q = randomized_params(np.int64(3), np.int64(5), "impaired")
+    np.testing.assert_array_equal(np.asarray(q.v_max), np.asarray(p.v_max))
+    e1, e2 = episode_params(seed=np.int64(1)), episode_params(seed=1)
+    np.testing.assert_array_equal(jax.random.key_data(e1.key), jax.random.key_data(e2.key))
+    e3 = episode_params(seed=jax.random.key(1))
+    np.testing.assert_array_equal(jax.random.key_data(e3.key), jax.random.key_data(e2.key))
+    with pytest.raises(TypeError, match="seed"):
+        episode_params(seed=1.5)
+    for field in ("lookahead", "wall_margin", "safety_margin"):
+        with pytest.raises(ValueError, match=field):
+            SimConfig(**{field: float("nan")})
+    with pytest.raises(ValueError, match="lookahead"):
+        SimConfig(lookahead=-1.0)
 
 
 @pytest.mark.filterwarnings("ignore")  # GLFW warns when there is no display

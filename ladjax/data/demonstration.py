@@ -15,15 +15,16 @@ reads it back and fails with a clear error on a truncated or foreign file.
 from __future__ import annotations
 
 import dataclasses
+import operator
 import os
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float
 
+from ladjax._compat import Tracer
 from ladjax.data.npzfile import read_npz, write_npz
 from ladjax.data.types import (
     AssistantState,
@@ -89,23 +90,29 @@ jax.tree_util.register_dataclass(
 )
 
 
+def _frozen_value(key: str, v):
+    """A hashable, JSON-stable form of one metadata value: lists (at any depth) become
+    tuples, numpy scalars Python scalars."""
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, list | tuple):
+        return tuple(_frozen_value(key, x) for x in v)
+    try:
+        hash(v)
+    except TypeError as err:
+        raise TypeError(f"metadata[{key!r}]: value must be hashable (str, number, tuple)") from err
+    return v
+
+
 def _freeze(metadata: Mapping[str, Any] | None) -> tuple[tuple[str, Any], ...]:
     if metadata is None:
         return ()
-    out = []
-    for k, v in sorted(metadata.items()):
+    if not isinstance(metadata, Mapping):
+        raise TypeError(f"metadata: expected a mapping, got {type(metadata).__name__}")
+    for k in metadata:
         if not isinstance(k, str):
-            raise TypeError(f"metadata: keys must be str, got {type(k).__name__}")
-        if isinstance(v, list):
-            v = tuple(v)
-        try:
-            hash(v)
-        except TypeError as err:
-            raise TypeError(
-                f"metadata[{k!r}]: value must be hashable (str, number, tuple)"
-            ) from err
-        out.append((k, v))
-    return tuple(out)
+            raise TypeError(f"metadata: keys must be str, got {type(k).__name__} ({k!r})")
+    return tuple((k, _frozen_value(k, v)) for k, v in sorted(metadata.items()))
 
 
 def demonstration(
@@ -132,6 +139,8 @@ def demonstration(
     if len(lead) < 1:
         raise ValueError("observation: expected a time axis, leaves of shape (..., T, k)")
     lab = validate_label(label, batch_shape=lead)
+    if not (np.isfinite(rate_hz) and rate_hz > 0):
+        raise ValueError(f"rate_hz: must be finite and > 0 [Hz], got {rate_hz!r}")
     if time is None:
         time = np.broadcast_to(np.arange(lead[-1]) / rate_hz, lead)
     time = check_array("time", time, (), units="[s]")
@@ -142,15 +151,40 @@ def demonstration(
     mask = check_array("mask", mask, (), kind="bool")
     if mask.shape != lead:
         raise ValueError(f"mask: expected shape {lead} (bool), got {mask.shape}")
+    h = lab.h
+    if not any(isinstance(x, Tracer) for x in (h, mask, time)):
+        h_np, mask_np = np.asarray(h), np.asarray(mask)
+        _check_values(h_np, mask_np, np.asarray(time))
+        # a NaN flag is no label: the step is masked out rather than read as "helped"
+        labelled = np.isfinite(h_np.astype(float))
+        h = jax.device_put((h_np != 0) & labelled)
+        mask = jax.device_put(mask_np.astype(bool) & labelled)
     meta = dict(metadata or {})
     meta.setdefault("rate_hz", float(rate_hz))
     return Demonstration(
         observation=obs,
-        label=Label(h=lab.h.astype(bool), a=lab.a),
+        label=Label(h=h.astype(bool), a=lab.a),
         mask=mask.astype(bool),
         time=time,
         metadata=_freeze(meta),
     )
+
+
+def _check_values(h: np.ndarray, mask: np.ndarray, time: np.ndarray) -> None:
+    """Values that shapes cannot catch: flags that are not 0/1, a time axis that is not
+    finite and non-decreasing."""
+    flags = h[np.isfinite(h)] if h.dtype.kind == "f" else h
+    if flags.size and not np.all((flags == 0) | (flags == 1)):
+        bad = flags[(flags != 0) & (flags != 1)]
+        raise ValueError(
+            f"label.h: expected 0/1 (the assist flag; NaN for no label), got {bad.flat[0].item()!r}"
+        )
+    if mask.size and not np.all((mask == 0) | (mask == 1)):
+        raise ValueError("mask: expected 0/1 (bool) values")
+    if not np.all(np.isfinite(time)):
+        raise ValueError("time: expected finite times [s]")
+    if time.shape[-1] > 1 and np.any(np.diff(time, axis=-1) < 0):
+        raise ValueError("time: expected non-decreasing times along T [s]")
 
 
 def pad_to(demo: Demonstration, length: int) -> Demonstration:
@@ -169,6 +203,10 @@ def _pad_host(demo: Demonstration, length: int) -> Demonstration:
     demonstration on a CPU); numpy and one ``device_put`` compile nothing."""
     if demo.batch_shape:
         raise ValueError("pad_to: expected an unbatched Demonstration (mask of shape (T,))")
+    try:
+        length = operator.index(length)
+    except TypeError as err:
+        raise TypeError(f"length: expected an int number of steps, got {length!r}") from err
     t = demo.n_steps
     if length < t:
         raise ValueError(f"length: must be >= the demonstration's {t} steps, got {length}")
@@ -196,6 +234,12 @@ def stack_demonstrations(
     if len({jax.tree_util.tree_structure(dataclasses.replace(d, metadata=())) for d in demos}) != 1:
         raise ValueError(
             "demos: all demonstrations must have the same fields (assistant state or not)"
+        )
+    rates = {d.meta.get("rate_hz") for d in demos}
+    if len(rates) > 1:
+        raise ValueError(
+            f"demos: sample rates differ ({sorted(rates, key=str)} Hz); resample them to one "
+            "rate before stacking"
         )
     n_real = [int(np.asarray(d.mask).sum()) for d in demos]
     length = max(d.n_steps for d in demos) if length is None else length
@@ -247,18 +291,23 @@ def load_demonstrations(path: str | os.PathLike) -> Demonstration:
     if missing:
         raise ValueError(f"{path}: demonstration file lacks arrays {missing}")
     obs = Observation(
-        user=UserState(jnp.asarray(data["user.velocity"]), jnp.asarray(data["user.command"])),
-        environment=EnvironmentState(jnp.asarray(data["environment.laser"])),
-        assistant=AssistantState(jnp.asarray(data["assistant.command"]))
+        user=UserState(data["user.velocity"], data["user.command"]),
+        environment=EnvironmentState(data["environment.laser"]),
+        assistant=AssistantState(data["assistant.command"])
         if "assistant.command" in data
         else None,
     )
     meta = header.get("metadata", {})
-    return demonstration(
-        obs,
-        Label(h=jnp.asarray(data["label.h"]), a=jnp.asarray(data["label.a"])),
-        time=data["time"],
-        mask=data["mask"],
-        rate_hz=float(meta.get("rate_hz", 10.0)),
-        metadata=meta,
-    )
+    if not isinstance(meta, dict):
+        raise ValueError(f"{path}: corrupt header (metadata is not a JSON object)")
+    try:
+        return demonstration(
+            obs,
+            Label(h=data["label.h"], a=data["label.a"]),
+            time=data["time"],
+            mask=data["mask"],
+            rate_hz=float(meta.get("rate_hz", 10.0)),
+            metadata=meta,
+        )
+    except (TypeError, ValueError, AttributeError) as err:
+        raise ValueError(f"{path}: not a consistent demonstration file: {err}") from err

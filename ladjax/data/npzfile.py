@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
+import uuid
 import zipfile
 from collections.abc import Mapping
 from typing import Any
@@ -20,15 +20,25 @@ import numpy as np
 _HEADER = "__header__"
 
 
+def _json_default(value):
+    if isinstance(value, np.generic | np.ndarray):
+        return value.tolist()
+    if isinstance(value, tuple | set | frozenset):
+        return list(value)
+    raise TypeError(f"header: {type(value).__name__} is not JSON-serialisable")
+
+
 def write_npz(path: str | os.PathLike, header: Mapping[str, Any], arrays: Mapping[str, Any]):
     """Write ``arrays`` and the JSON ``header`` (which carries ``format`` and ``version``)."""
     out = {k: np.asarray(v) for k, v in arrays.items()}
-    out[_HEADER] = np.frombuffer(json.dumps(dict(header), default=list).encode(), np.uint8)
+    out[_HEADER] = np.frombuffer(json.dumps(dict(header), default=_json_default).encode(), np.uint8)
     path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".ladjax-", suffix=".npz.tmp")
+    # a fresh name opened exclusively, not mkstemp: mkstemp makes the file owner-only,
+    # where open() gives it the mode the user's umask asks for
+    tmp = os.path.join(folder, f".ladjax-{uuid.uuid4().hex}.npz.tmp")
     try:
-        with os.fdopen(fd, "wb") as f:
+        with open(tmp, "xb") as f:
             np.savez(f, **out)
             f.flush()
             os.fsync(f.fileno())

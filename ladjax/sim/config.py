@@ -87,6 +87,10 @@ class SimConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name}: must be a finite number > 0, got {v!r}")
+        for name in ("lookahead", "wall_margin", "safety_margin"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name}: must be a finite distance >= 0 [m], got {v!r}")
         if self.search_back < 0 or self.search_ahead < 1:
             raise ValueError(
                 "search_back, search_ahead: expected >= 0 and >= 1 samples, "
@@ -146,6 +150,21 @@ def _check_scalar(name, value, lo=None, hi=None, units=""):
     return arr
 
 
+def _key(name: str, seed):
+    """A typed PRNG key from an int seed (numpy ints too) or a key."""
+    if isinstance(seed, bool):
+        raise TypeError(f"{name}: expected an int seed or a jax.random.key, got {seed!r}")
+    if isinstance(seed, int | np.integer):
+        return jax.random.key(int(seed))
+    if isinstance(seed, jax.Array | np.ndarray):
+        if jax.dtypes.issubdtype(seed.dtype, jax.dtypes.prng_key):
+            return seed
+        if seed.ndim == 0 and np.issubdtype(seed.dtype, np.integer):
+            return jax.random.key(int(seed))
+        return seed  # a key (typed, or the legacy uint32 pair)
+    raise TypeError(f"{name}: expected an int seed or a jax.random.key, got {seed!r}")
+
+
 def condition_flags(condition: str) -> tuple[bool, bool]:
     """``(impaired, demonstrator)`` for a condition name (see :data:`CONDITIONS`)."""
     if condition not in CONDITIONS:
@@ -194,7 +213,7 @@ def episode_params(
     _check_scalar("start_offset", start_offset, 0.0, 2.0, "[m]")
     if int(n_laps) != n_laps or n_laps < 1:
         raise ValueError(f"n_laps: must be an int >= 1, got {n_laps!r}")
-    key = jax.random.key(seed) if isinstance(seed, int) else seed
+    key = _key("seed", seed)
     f = jnp.asarray
     return EpisodeParams(
         v_max=f(v_max, jnp.float32),
@@ -225,10 +244,23 @@ def randomized_params(
 
     Each episode draws its driver top speed from ``v_max_range`` [m/s], its start offset
     from ``start_offset_range`` [m] and its own PRNG key (demonstrator onsets and noise);
-    the rest comes from :func:`episode_params` (``fixed`` keyword arguments).
+    the rest comes from :func:`episode_params` (``fixed`` keyword arguments). For a fixed
+    top speed or offset give a range of one value (``v_max_range=(0.5, 0.5)``).
     Leaves have a leading ``(n_episodes,)`` axis.
+
+    Raises:
+        ValueError: naming the field, on an out-of-range value, or on ``v_max``,
+            ``start_offset`` or ``seed`` among ``fixed`` (they are drawn here).
     """
-    if not isinstance(n_episodes, int) or n_episodes < 1:
+    drawn = sorted({"v_max", "start_offset", "seed"} & set(fixed))
+    if drawn:
+        raise ValueError(
+            f"{', '.join(drawn)}: drawn per episode by randomized_params; give "
+            "v_max_range / start_offset_range (a range of one value fixes it) or the key"
+        )
+    if isinstance(n_episodes, np.integer):
+        n_episodes = int(n_episodes)
+    if not isinstance(n_episodes, int) or isinstance(n_episodes, bool) or n_episodes < 1:
         raise ValueError(f"n_episodes: must be an int >= 1, got {n_episodes!r}")
     for name, rng, lo, hi in (
         ("v_max_range", v_max_range, 1e-3, 2.0),
@@ -237,7 +269,7 @@ def randomized_params(
         r = _check_scalar(name, rng, lo, hi)
         if r.shape != (2,) or r[0] > r[1]:
             raise ValueError(f"{name}: expected (low, high) with low <= high, got {rng!r}")
-    key = jax.random.key(key) if isinstance(key, int) else key
+    key = _key("key", key)
     base = episode_params(condition, n_laps=n_laps, **fixed)
     k_v, k_s, k_e = jax.random.split(key, 3)
     v = jax.random.uniform(k_v, (n_episodes,), minval=v_max_range[0], maxval=v_max_range[1])

@@ -268,7 +268,11 @@ class WheelchairEnv:
             progress=-params.start_offset.astype(jnp.float32),
             time=jnp.zeros((), jnp.float32),
             step=jnp.zeros((), jnp.int32),
-            lap_cross=jnp.full((k,), jnp.nan, jnp.float32),
+            # a chair that starts on the line has crossed it at t = 0 (progress is -0.0, so
+            # the step's `progress < line` test would never see that crossing)
+            lap_cross=jnp.full((k,), jnp.nan, jnp.float32)
+            .at[0]
+            .set(jnp.where(params.start_offset <= 0.0, 0.0, jnp.nan)),
             checkpoints=jnp.zeros((), jnp.int32),
             zone_time=jnp.zeros((z,), jnp.float32),
             zone_visits=jnp.zeros((z,), jnp.int32),
@@ -336,6 +340,12 @@ class WheelchairEnv:
         a = jnp.where(demo_on, demo_a, 0.0)
         if assist is not None:
             assist_state, flag, acmd = assist(assist_state, obs)
+            if jnp.shape(flag) not in ((), (1,)) or jnp.shape(acmd) != (2,):
+                raise ValueError(
+                    "assist: the hook must return (state, flag of shape (), command of shape "
+                    f"(2,) (a_x [m/s], a_theta [rad/s])), got flag {jnp.shape(flag)}, "
+                    f"command {jnp.shape(acmd)}"
+                )
             flag = jnp.asarray(flag, bool).reshape(())
             acmd = jnp.asarray(acmd, jnp.float32).reshape(2)
             cmd = jnp.where(flag, acmd, cmd)

@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from ladjax._compat import Tracer
 from ladjax.data.demonstration import (
     Demonstration,
     demonstration,
@@ -72,6 +73,18 @@ def _check_steps(n_steps):
     return int(n_steps)
 
 
+def _check_laps(env: WheelchairEnv, params: EpisodeParams) -> None:
+    """``n_laps`` must fit the lap record: beyond ``max_laps`` an episode could never end."""
+    if isinstance(params.n_laps, Tracer):
+        return
+    most = int(np.max(np.asarray(params.n_laps)))
+    if most > env.config.max_laps:
+        raise ValueError(
+            f"params.n_laps: at most SimConfig.max_laps = {env.config.max_laps} laps are "
+            f"recorded, got {most}; build the environment with a larger max_laps"
+        )
+
+
 def rollout(
     env: WheelchairEnv,
     params: EpisodeParams,
@@ -86,6 +99,7 @@ def rollout(
             f"params: expected unbatched EpisodeParams (v_max of shape ()), got shape "
             f"{np.shape(params.v_max)}; use batched_rollout for a batch"
         )
+    _check_laps(env, params)
     return _single(env, params, n_steps, assist, assist_state)
 
 
@@ -114,6 +128,7 @@ def batched_rollout(
             f"params: expected batched EpisodeParams (v_max of shape (B,)), got shape "
             f"{np.shape(params.v_max)}"
         )
+    _check_laps(env, params)
     b = int(np.shape(params.v_max)[0])
     if assist_state is not None and not assist_state_batched:
         assist_state = jax.tree_util.tree_map(

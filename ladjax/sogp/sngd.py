@@ -75,7 +75,9 @@ class SNGD:
         stop_tol, stop_patience: stop after this many consecutive steps with
             ``max |delta theta| < stop_tol`` (``stop_patience = 0``: never stop).
         mask: optional ``(n,)`` tuple of bools, the components that adapt.
-        averaging: ``"polyak"`` (the mean of all iterates), ``"none"`` (the model uses the
+        averaging: ``"polyak"`` (the mean of the iterates after each step, ``theta_1 ..
+            theta_n``: the initial ``theta_0`` is not among them, so one step moves the
+            model's values all the way), ``"none"`` (the model uses the
             iterate itself) or a float ``beta`` in (0, 1): exponential averaging
             ``avg <- avg + beta (theta - avg)`` (a tail average that forgets the start).
     """
