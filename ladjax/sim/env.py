@@ -24,8 +24,11 @@ sampled course, the static config); every function is pure and jit/vmap/scan-fri
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import io
 import os
+import sys
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
@@ -39,6 +42,25 @@ from ladjax.sim import driver as drv
 from ladjax.sim import wheelchair
 from ladjax.sim.config import EpisodeParams, SimConfig
 from ladjax.sim.course import Course
+
+_WARP_NOTICES = ("Failed to import warp:", "Failed to import mujoco_warp:")
+
+
+def import_mjx():
+    """``mujoco.mjx``, imported without the notices MJX prints when the optional NVIDIA Warp
+    backend is not installed (ladjax runs MJX's JAX backend); anything else it prints
+    passes through."""
+    if "mujoco.mjx" not in sys.modules:
+        out = io.StringIO()
+        with contextlib.redirect_stdout(out):
+            from mujoco import mjx
+        for line in out.getvalue().splitlines():
+            if not line.startswith(_WARP_NOTICES):
+                print(line)
+    from mujoco import mjx
+
+    return mjx
+
 
 AssistFn = Callable[[Any, Observation], tuple[Any, Bool[Array, ""], Float[Array, "2"]]]
 """An assist policy hook: ``assist(policy_state, obs) -> (policy_state, flag, command)``.
@@ -162,7 +184,7 @@ class WheelchairEnv:
     def make(cls, config: SimConfig | None = None, **overrides) -> WheelchairEnv:
         """Load the course model and build the MJX model (``impl="jax"``)."""
         import mujoco
-        from mujoco import mjx
+        mjx = import_mjx()
 
         config = config or SimConfig()
         if overrides:
@@ -222,7 +244,7 @@ class WheelchairEnv:
 
     def laser(self, data, pose: Float[Array, 3]) -> Float[Array, 15]:
         """Laser ranges [m] at ``pose`` (``mjx.ray`` on the walls; no return -> max range)."""
-        from mujoco import mjx
+        mjx = import_mjx()
 
         pnt, vec = self.laser_rays(pose)
         group = (1, 0, 0, 0, 0, 0)  # walls only (floor: group 2, chair: group 1)
@@ -307,7 +329,7 @@ class WheelchairEnv:
         Returns:
             ``(state, assist_state, record)``.
         """
-        from mujoco import mjx
+        mjx = import_mjx()
 
         cfg, course, params = self.config, self.course, state.params
         dt = cfg.control_dt
