@@ -255,13 +255,15 @@ def _stream(n, seed=0):
 
 def test_demonstration_values_that_shapes_cannot_catch(tmp_path):
     obs, lab = _stream(5)
-    h = np.array([0.0, np.nan, 1.0, 0.0, 1.0])
-    d = data.demonstration(obs, lab._replace(h=h))
-    # a NaN flag is no label: masked, not read as "helped"
-    np.testing.assert_array_equal(np.asarray(d.label.h), [False, False, True, False, True])
-    np.testing.assert_array_equal(np.asarray(d.mask), [True, False, True, True, True])
-    with pytest.raises(ValueError, match=r"label\.h: expected 0/1 .* got 0\.3"):
-        data.demonstration(obs, lab._replace(h=np.array([0, 0.3, 1, 0, 1])))
+    # astype(bool) read a NaN flag as "helped"; a demonstration has no unlabelled step
+    for bad, shown in ((np.nan, "nan"), (0.3, "0.3"), (np.inf, "inf"), (2, "2")):
+        h = np.array([0.0, bad, 1.0, 0.0, 1.0])
+        with pytest.raises(
+            ValueError, match=rf"label\.h: expected 0/1 \(the assist flag\), got {shown}"
+        ):
+            data.demonstration(obs, lab._replace(h=h))
+    d = data.demonstration(obs, lab._replace(h=np.array([0.0, 1.0, 1.0, 0.0, 1.0])))
+    np.testing.assert_array_equal(np.asarray(d.label.h), [False, True, True, False, True])
     with pytest.raises(ValueError, match="mask: expected 0/1"):
         data.demonstration(obs, lab, mask=np.full(5, 0.5))
     with pytest.raises(ValueError, match="time: expected finite"):

@@ -341,6 +341,12 @@ def test_rx_filter_puts_a_bus_clock_of_its_own_on_the_session_clock():
     # the offset may rise by `drift` a second only: after a 10 s silence of the bus a burst
     # of frames queued all that time is still late
     assert f.accept(_msg(counter=5, t=epoch + 0.38), now=15.4) is None
+    # a frame stamped NaN is refused: as the first it would have made every age NaN, so no
+    # heartbeat could ever be missed
+    n = RxFilter(max_age=0.1)
+    assert n.accept(_msg(counter=1, t=float("nan")), now=5.0) is None
+    assert n.offset is None and n.stats.bad_timestamp == 1 and n.stats.discarded == 1
+    assert n.accept(_msg(counter=2, t=epoch), now=5.0).timestamp == pytest.approx(5.0)
     # a bus on the clock's own time base keeps its timestamps
     g = RxFilter(max_age=0.1)
     assert g.accept(_msg(counter=1, t=5.0), now=5.01).timestamp == 5.0 and g.offset == 0.0

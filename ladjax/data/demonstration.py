@@ -21,6 +21,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float
 
@@ -153,12 +154,12 @@ def demonstration(
         raise ValueError(f"mask: expected shape {lead} (bool), got {mask.shape}")
     h = lab.h
     if not any(isinstance(x, Tracer) for x in (h, mask, time)):
-        h_np, mask_np = np.asarray(h), np.asarray(mask)
-        _check_values(h_np, mask_np, np.asarray(time))
-        # a NaN flag is no label: the step is masked out rather than read as "helped"
-        labelled = np.isfinite(h_np.astype(float))
-        h = jax.device_put((h_np != 0) & labelled)
-        mask = jax.device_put(mask_np.astype(bool) & labelled)
+        h_np = np.asarray(h)
+        _check_values(h_np, np.asarray(mask), np.asarray(time))
+        h = jax.device_put(h_np != 0)
+    else:  # under a trace nothing can be refused: a step whose flag is NaN is masked out
+        labelled = jnp.isfinite(h.astype(float))
+        h, mask = (h != 0) & labelled, mask.astype(bool) & labelled
     meta = dict(metadata or {})
     meta.setdefault("rate_hz", float(rate_hz))
     return Demonstration(
@@ -173,11 +174,11 @@ def demonstration(
 def _check_values(h: np.ndarray, mask: np.ndarray, time: np.ndarray) -> None:
     """Values that shapes cannot catch: flags that are not 0/1, a time axis that is not
     finite and non-decreasing."""
-    flags = h[np.isfinite(h)] if h.dtype.kind == "f" else h
-    if flags.size and not np.all((flags == 0) | (flags == 1)):
-        bad = flags[(flags != 0) & (flags != 1)]
+    if h.size and not np.all((h == 0) | (h == 1)):
+        bad = h[~((h == 0) | (h == 1))]
         raise ValueError(
-            f"label.h: expected 0/1 (the assist flag; NaN for no label), got {bad.flat[0].item()!r}"
+            f"label.h: expected 0/1 (the assist flag), got {bad.flat[0].item()!r}; a "
+            "demonstration step has a label, so mask an unlabelled step out instead"
         )
     if mask.size and not np.all((mask == 0) | (mask == 1)):
         raise ValueError("mask: expected 0/1 (bool) values")

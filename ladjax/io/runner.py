@@ -694,12 +694,12 @@ class Runner:
                 self.link.close(repeats=1)  # zero velocity and an e-stop again
             else:
                 self.link.fault("fault", f"control loop stopped by {err!r}")
-        except Exception:
-            pass  # the bus itself failed: the chair's host-heartbeat watchdog stops it
+        except Exception as stop_err:  # the chair's host-heartbeat watchdog stops it
+            err.add_note(f"ladjax: sending the stop failed too: {stop_err!r}")
         try:
             self._write_fault()
-        except Exception:
-            pass
+        except Exception as rec_err:
+            err.add_note(f"ladjax: recording the fault failed too: {rec_err!r}")
 
     def _learner_step(self, now: float, snap: HapticSnapshot) -> None:
         cfg, dt = self.config, self._dtype

@@ -120,6 +120,8 @@ def load_model(path: str | os.PathLike) -> tuple[LADConfig, LADState]:
     except (KeyError, TypeError, ValueError) as err:
         raise ValueError(f"{path}: the model's config cannot be read: {err}") from err
     try:
+        if not isinstance(header["dtype"], str):
+            raise TypeError(f"expected a dtype name, got {header['dtype']!r}")
         dtype = np.dtype(header["dtype"])
         if dtype.kind != "f":
             raise TypeError(f"not a float dtype: {dtype}")

@@ -160,7 +160,7 @@ def _key(name: str, seed):
         if jax.dtypes.issubdtype(seed.dtype, jax.dtypes.prng_key):
             return seed
         if seed.ndim == 0 and np.issubdtype(seed.dtype, np.integer):
-            return jax.random.key(int(seed))
+            return jax.random.key(seed)  # works on a traced seed too
         return seed  # a key (typed, or the legacy uint32 pair)
     raise TypeError(f"{name}: expected an int seed or a jax.random.key, got {seed!r}")
 

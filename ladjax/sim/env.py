@@ -52,11 +52,13 @@ def import_mjx():
     passes through."""
     if "mujoco.mjx" not in sys.modules:
         out = io.StringIO()
-        with contextlib.redirect_stdout(out):
-            from mujoco import mjx
-        for line in out.getvalue().splitlines():
-            if not line.startswith(_WARP_NOTICES):
-                print(line)
+        try:
+            with contextlib.redirect_stdout(out):
+                from mujoco import mjx
+        finally:  # also when the import fails: what it printed may say why
+            for line in out.getvalue().splitlines():
+                if not line.startswith(_WARP_NOTICES):
+                    print(line)
     from mujoco import mjx
 
     return mjx
@@ -184,6 +186,7 @@ class WheelchairEnv:
     def make(cls, config: SimConfig | None = None, **overrides) -> WheelchairEnv:
         """Load the course model and build the MJX model (``impl="jax"``)."""
         import mujoco
+
         mjx = import_mjx()
 
         config = config or SimConfig()

@@ -8,6 +8,7 @@ can be detected by the receiver (:class:`RxFilter`).
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import asdict, dataclass, field
 from importlib import resources
 from typing import NamedTuple
@@ -216,6 +217,8 @@ class RxStats:
         late: a frame older than the last accepted one of its id, or older than the
             staleness limit when it arrived, discarded.
         dropped: frames missing by the rolling counter (counted, nothing discarded).
+        bad_timestamp: a frame stamped with a non-finite time, discarded (it would make
+            every later frame's age unknowable).
     """
 
     ok: int = 0
@@ -226,6 +229,7 @@ class RxStats:
     duplicate: int = 0
     late: int = 0
     dropped: int = 0
+    bad_timestamp: int = 0
 
     @property
     def discarded(self) -> int:
@@ -236,6 +240,7 @@ class RxStats:
             + self.error_frame
             + self.duplicate
             + self.late
+            + self.bad_timestamp
         )
 
     def as_dict(self) -> dict[str, int]:
@@ -296,6 +301,9 @@ class RxFilter:
             d = decode(message)
         except CanFrameError as err:
             setattr(self.stats, err.kind, getattr(self.stats, err.kind) + 1)
+            return None
+        if not math.isfinite(d.timestamp):
+            self.stats.bad_timestamp += 1
             return None
         host_t = self._host_time(float(d.timestamp), now)
         key = message.arbitration_id
