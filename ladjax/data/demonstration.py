@@ -164,7 +164,7 @@ def demonstration(
     meta.setdefault("rate_hz", float(rate_hz))
     return Demonstration(
         observation=obs,
-        label=Label(h=h.astype(bool), a=lab.a),
+        label=Label(h=h, a=lab.a),  # bool on both paths above
         mask=mask.astype(bool),
         time=time,
         metadata=_freeze(meta),

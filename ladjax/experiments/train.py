@@ -10,14 +10,13 @@ power-of-two length, so recordings of different lengths share one compiled progr
 
 from __future__ import annotations
 
-import dataclasses
 import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
 
-from ladjax.data.demonstration import Demonstration, load_demonstrations
+from ladjax.data.demonstration import Demonstration, demonstration, load_demonstrations
 from ladjax.policy import (
     LADConfig,
     LADState,
@@ -88,12 +87,13 @@ def _load_one(path: str | os.PathLike, rate_hz: float) -> list[Demonstration]:
             # Steps the demonstrator missed (its device dropped out) are masked: learning
             # them as "no help" would teach the model the dropout.
             mask = np.asarray(demo.mask) & labelled
-            meta = {**demo.meta, "undemonstrated_steps_masked": int((~labelled).sum())}
-            demo = dataclasses.replace(
-                demo,
+            demo = demonstration(
+                demo.observation,
+                demo.label._replace(h=np.asarray(demo.label.h) & mask),
+                time=demo.time,
                 mask=mask,
-                label=demo.label._replace(h=np.asarray(demo.label.h) & mask),
-                metadata=tuple(sorted(meta.items())),
+                rate_hz=rate_hz,
+                metadata={**demo.meta, "undemonstrated_steps_masked": int((~labelled).sum())},
             )
         return [demo]
     raise ValueError(f"{path}: expected a demonstration .npz or a .mcap recording, got {suffix!r}")

@@ -860,8 +860,7 @@ class Runner:
             if self.link.odometry is not None:
                 o = self.link.odometry
                 self.recorder.write("/chair/odometry", now, {"velocity": o.velocity, "t": o.time})
-        if self.link.faulted:
-            self._write_fault()
+        self._write_fault()
         if self.link.faulted and cfg.stop_on_fault:
             self.stopped = True
         loop = time.perf_counter() - t_start
@@ -1084,13 +1083,12 @@ class Runner:
         for hook in self.close_hooks:
             attempt(hook)
         summary = attempt(self.summary)
-        if summary is None:
-            summary = {"close_errors": [repr(e) for e in errors]}
-        else:
+        if summary is not None:
             summary["state_digest"] = attempt(state_digest, self.state)
             summary["initial_digest"] = self.initial_digest
-            if errors:
-                summary["close_errors"] = [repr(e) for e in errors]
+        summary = summary or {}
+        if errors:
+            summary["close_errors"] = [repr(e) for e in errors]
         if self.recorder is not None:
             attempt(self.recorder.close, summary, self.clock.now())
         if errors:
