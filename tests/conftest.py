@@ -2,6 +2,7 @@
 float64 and opt into float32 explicitly where users run), hypothesis profiles for CI, and a
 persistent compilation cache."""
 
+import contextlib
 import getpass
 import os
 import subprocess
@@ -48,6 +49,22 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 def compile_count(jitted) -> int:
     """Number of distinct compilations cached by a ``jax.jit`` function."""
     return jitted._cache_size()
+
+
+@contextlib.contextmanager
+def backend_compiles():
+    """Collect the names of the XLA backend compiles made inside the block (a list)."""
+    events: list[str] = []
+
+    def listener(event, duration, **_):
+        if "backend_compile" in event:
+            events.append(event)
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        yield events
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
 
 
 def count_primitive(closed_jaxpr, name: str, where=None) -> int:

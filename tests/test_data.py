@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import backend_compiles
 
 from ladjax import data
 from ladjax.data import EnvironmentState, Label, Observation, UserState
@@ -216,12 +217,6 @@ def test_padding_keeps_masked_gaps_and_every_real_step():
 def test_building_and_padding_demonstrations_of_new_lengths_compiles_nothing():
     # Eager jnp on host arrays compiles a small program per new shape (0.2-0.7 s a
     # demonstration on a CPU): a folder of recordings of different lengths paid it for each.
-    compiles = []
-
-    def listener(event, duration, **_):
-        if "backend_compile" in event:
-            compiles.append(event)
-
     def stream(n):
         rng = np.random.default_rng(n)
         obs = Observation(
@@ -230,13 +225,10 @@ def test_building_and_padding_demonstrations_of_new_lengths_compiles_nothing():
         )
         return obs, Label(h=rng.random(n) < 0.3, a=rng.normal(size=(n, 2)))
 
-    jax.monitoring.register_event_duration_secs_listener(listener)
-    try:
+    with backend_compiles() as compiles:
         demos = [data.demonstration(*stream(n)) for n in (37, 53, 61)]
         padded = data.pad_to(demos[0], 71)
         stacked = data.stack_demonstrations(demos)
-    finally:
-        jax.monitoring.unregister_event_duration_listener(listener)
     assert compiles == []
     assert padded.n_steps == 71 and stacked.batch_shape == (3,)
     assert isinstance(stacked.mask, jax.Array) and stacked.observation.user.velocity.dtype == (

@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import compile_count
+from conftest import backend_compiles, compile_count
 
 from ladjax import data, mixture, policy
 from ladjax.data import EnvironmentState, Label, Observation, UserState
@@ -81,6 +81,28 @@ def test_only_traced_fields_vary_per_configuration():
             policy.grid(cfg, **{field: [0.1, 1.0]})
         with pytest.raises(ValueError, match=field):
             cfg.params(**{field: 1.0})
+
+
+def test_grid_equals_per_configuration_params_and_compiles_nothing():
+    # It stacked C device arrays per leaf with jnp.stack: a C-operand concatenation compiled
+    # for every grid size (14 s at C = 4,096 on a CPU), so large sweeps stalled before running.
+    cfg = policy.LADConfig(**SMALL)
+    axes = dict(
+        when_l_user=[0.5, 1.0, 2.0], how_amplitude=[0.02, 0.05], when_w_gen=[0.2, 0.6], w_h=[0.5]
+    )
+    cfg.params(jnp.float32)  # warm the eager ops grid shares with params
+    for n in (3, 7):  # grids of new sizes
+        with backend_compiles() as compiles:
+            params, values = policy.grid(cfg, dtype=jnp.float32, **{**axes, "eps": [1e-3] * n})
+        assert compiles == []
+    assert params.w_h.shape == (3 * 2 * 2 * 7,) and values["eps"].shape == (84,)
+    for i in (0, 5, 11, 83):
+        one = cfg.params(jnp.float32, **{k: float(v[i]) for k, v in values.items()})
+        got = [x[i] for x in jax.tree_util.tree_leaves(params)]
+        for a, b in zip(jax.tree_util.tree_leaves(one), got, strict=True):
+            assert a.dtype == b.dtype == jnp.float32
+            np.testing.assert_array_equal(a, b)
+    assert isinstance(params.when.log_noise, jax.Array)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -13,6 +13,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Literal, NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
@@ -214,13 +215,36 @@ class LADConfig:
                 "LADConfig.replace for a static field"
             )
         cfg = self.replace(**overrides) if overrides else self
+        return jax.tree_util.tree_map(jnp.asarray, cfg.host_params(dtype))
+
+    def host_params(self, dtype=None, experts: dict | None = None) -> LADParams:
+        """:meth:`params` of this config (no overrides) with numpy leaves, for building many on
+        the host (:func:`ladjax.policy.grid` stacks them and puts them on a device once).
+
+        Args:
+            dtype: float dtype of every leaf (default JAX's float).
+            experts: a cache of the experts' parameters, filled and reused across calls. They
+                depend only on the expert's defaults other than ``w_gen``, on ``rho``,
+                ``eps``, the feature set and ``tau``, so a grid over other fields builds
+                them once.
+        """
         dtype = jnp.result_type(float) if dtype is None else dtype
+        experts = {} if experts is None else experts
+
+        def expert(e: ExpertDefaults, likelihood: str) -> SOGPParams:
+            gp = (e.l_user, e.l_assistant, e.l_environment, e.amplitude, e.noise)  # not w_gen
+            key = (likelihood, *gp, self.rho, self.eps, self.with_assistant, self.tau, dtype)
+            if key not in experts:
+                one = _expert_params(self, e, likelihood, dtype)
+                experts[key] = jax.tree_util.tree_map(np.asarray, one)
+            return experts[key]
+
         return LADParams(
-            when=_expert_params(cfg, cfg.when, "probit", dtype),
-            how=_expert_params(cfg, cfg.how, "gaussian", dtype),
-            w_gen_when=jnp.asarray(cfg.when.w_gen, dtype),
-            w_gen_how=jnp.asarray(cfg.how.w_gen, dtype),
-            w_h=jnp.asarray(cfg.w_h, dtype),
+            when=expert(self.when, "probit"),
+            how=expert(self.how, "gaussian"),
+            w_gen_when=np.asarray(self.when.w_gen, dtype),
+            w_gen_how=np.asarray(self.how.w_gen, dtype),
+            w_h=np.asarray(self.w_h, dtype),
         )
 
 

@@ -86,13 +86,21 @@ def grid(
         ``values[name]`` the ``(C,)`` setting of each configuration (the table's columns).
     """
     names = list(axes)
-    lists = [list(np.atleast_1d(np.asarray(axes[n], dtype=float))) for n in names]
+    lists = [np.atleast_1d(np.asarray(axes[n], dtype=float)).tolist() for n in names]
     for n, v in zip(names, lists, strict=True):
         if not v:
             raise ValueError(f"{n}: expected at least one value to sweep")
     combos = list(itertools.product(*lists)) if names else [()]
-    one = [config.params(dtype, **dict(zip(names, c, strict=True))) for c in combos]
-    params = jax.tree_util.tree_map(lambda *leaves: jnp.stack(leaves), *one)
+    config.params(dtype, **dict(zip(names, combos[0], strict=True)))  # names a bad field
+    # Stacked on the host and put on the device once: a jnp.stack of C device arrays per
+    # leaf compiled a C-operand concatenation (14 s for C = 4,096 on a CPU; a GPU sweep of
+    # 16,384 configurations did not get past it in 7 minutes).
+    experts: dict = {}
+    rows = [
+        config.replace(**dict(zip(names, c, strict=True))).host_params(dtype, experts)
+        for c in combos
+    ]
+    params = jax.device_put(jax.tree_util.tree_map(lambda *leaves: np.stack(leaves), *rows))
     values = {n: np.asarray([c[i] for c in combos]) for i, n in enumerate(names)}
     return params, values
 
