@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from ladjax.experiments.reproduce import (
+    ASSIST_MAX_VAR,
     CHECKS,
     CONDITIONS,
     HOW_L_USER,
@@ -114,9 +115,24 @@ def test_config_defaults_are_the_papers_protocol():
     assert (c.n_demos, c.n_permutations, c.course_name) == (10, 15, "fig3a")
     assert (c.model.k_max, c.model.capacity, c.model.tau) == (50, 50, 10)
     assert c.model.how.l_user == HOW_L_USER and c.model.when == LADConfig().when
+    assert c.model.assist_max_var == ASSIST_MAX_VAR and LADConfig().assist_max_var is None
+    assert c.model.replace(assist_max_var=None).w_h == LADConfig().w_h  # the paper's rule
     assert ReproduceConfig(course="real").course_name == "fig3b"
     q = ReproduceConfig.quick()
     assert q.n_demos < c.n_demos and q.model.k_max < c.model.k_max
+
+
+def test_reproduce_gate_option_takes_a_fraction_or_off():
+    import click
+
+    from ladjax.commands.reproduce import GateParam
+
+    gate = GateParam()
+    assert gate.convert("0.5", None, None) == 0.5 and gate.convert("1", None, None) == 1.0
+    assert gate.convert("off", None, None) == gate.convert("None", None, None) == GateParam.OFF
+    for bad in ("0", "1.5", "-0.1", "half", "nan"):
+        with pytest.raises(click.BadParameter, match="fraction in"):
+            gate.convert(bad, None, None)
 
 
 def test_to_jsonable_turns_nan_into_null():
@@ -139,14 +155,14 @@ def test_reproduce_command_tiny_run_writes_results_and_figures(tmp_path):
     out = tmp_path / "rep"
     args = ["reproduce", "--quick", "--demos", "3", "--permutations", "2", "--laps", "3"]
     args += ["--seconds", "30", "--k-max", "3", "--capacity", "8", "--no-adapt", "-o", str(out)]
-    args += ["--assist-max-var", "0.9"]
+    args += ["--assist-max-var", "off"]  # the paper's rule (the default gates at 0.7)
     r = CliRunner().invoke(main, args)
     assert r.exit_code == 0, r.output
     assert "paper" in r.output and "When: AUC, test phase (mixture)" in r.output
     s = json.loads((out / "fig3a_results.json").read_text())
 
     assert s["course"] == "fig3a" and s["config"]["n_demos"] == 3
-    assert s["config"]["model"]["assist_max_var"] == 0.9
+    assert s["config"]["model"]["assist_max_var"] is None
     assert len(s["permutations"]) == 2 and all(sorted(p) == [0, 1, 2] for p in s["permutations"])
     demo = s["demonstrations"]
     assert demo["n"] == 3 and all(h > 0 for h in demo["help_steps"]), "R1 reached in 30 s"

@@ -9,6 +9,27 @@ from pathlib import Path
 import click
 
 
+class GateParam(click.ParamType):
+    """A fraction in ``(0, 1]``, or ``off`` (also ``none``) for no gate."""
+
+    name = "FRACTION|off"
+    OFF = "off"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, float) or value == self.OFF:
+            return value
+        text = str(value).strip().lower()
+        if text in ("off", "none"):
+            return self.OFF
+        try:
+            x = float(text)
+        except ValueError:
+            self.fail(f"{value!r}: expected a fraction in (0, 1] or 'off'", param, ctx)
+        if not 0.0 < x <= 1.0:
+            self.fail(f"{value!r}: expected a fraction in (0, 1] or 'off'", param, ctx)
+        return x
+
+
 @click.command("reproduce")
 @click.option(
     "--course",
@@ -55,10 +76,10 @@ import click
 )
 @click.option(
     "--assist-max-var",
-    type=click.FloatRange(min=0.0, max=1.0, min_open=True),
+    type=GateParam(),
     default=None,
-    help="Confidence gate (not in the paper; off): the model assists only where V[f] < this "
-    "fraction of the How-to-Help sigma_f^2.",
+    help="Confidence gate (not in the paper): the model assists only where V[f] < this "
+    "fraction of the How-to-Help sigma_f^2, in (0, 1]; 'off' runs the paper's rule [0.7].",
 )
 @click.option(
     "--single/--no-single",
@@ -125,7 +146,7 @@ def command(
     if how_l_user is not None:
         model["how_l_user"] = how_l_user
     if assist_max_var is not None:
-        model["assist_max_var"] = assist_max_var
+        model["assist_max_var"] = None if assist_max_var == GateParam.OFF else assist_max_var
     try:
         cfg = base.replace(model=base.model.replace(**model), **changes)
     except (TypeError, ValueError) as err:

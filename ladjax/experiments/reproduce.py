@@ -71,9 +71,23 @@ RMSE and lap times match the paper's. ``ladjax reproduce --how-l-user 0.1`` runs
 verbatim."""
 
 
+ASSIST_MAX_VAR = 0.7
+"""The confidence gate of the reproduction's model (``LADConfig.assist_max_var``; not in the
+paper, which leaves policies that use the action's variance to future work, §4.3): assist only
+where the How-to-Help variance ``V[f]`` is below 0.7 of its prior ``sigma_f^2``. With the
+paper's rule alone, two or three of the 20 closed-loop models after one demonstration switch on
+at the end of the left turn L3, just before R1, with ``p(h)`` barely past 0.5 and ``V[f]`` at
+0.84-0.95 of the prior: the regressor has no demonstrated action there. The value was picked
+on seed 0 and then checked on seeds 1 and 2, which it had not seen (README, Results).
+``ladjax reproduce --assist-max-var off`` runs the paper's rule."""
+
+
 def default_model(**changes) -> LADConfig:
-    """The model of the reproduction: Table 1, except How-to-Help ``l_U`` = :data:`HOW_L_USER`."""
-    return LADConfig().replace(how_l_user=HOW_L_USER).replace(**changes)
+    """The model of the reproduction: Table 1, with How-to-Help ``l_U`` = :data:`HOW_L_USER`
+    and the confidence gate :data:`ASSIST_MAX_VAR`."""
+    return (
+        LADConfig().replace(how_l_user=HOW_L_USER, assist_max_var=ASSIST_MAX_VAR).replace(**changes)
+    )
 
 
 CONDITIONS = ("baseline", "impaired", "demonstrator", "model")
@@ -129,7 +143,8 @@ class ReproduceConfig:
         seconds: episode horizon [s] (default ``4 * course length [m] + 10``: enough for an
             impaired lap); demonstrations are trimmed to their longest real length.
         model: the LAD model's static config (default :func:`default_model`: Table 1 with
-            the How-to-Help user length-scale :data:`HOW_L_USER`).
+            the How-to-Help user length-scale :data:`HOW_L_USER` and the confidence gate
+            :data:`ASSIST_MAX_VAR`).
         single_expert: also run the single-expert comparison (``K_max = 1``).
         before_s, after_s: the window of the anticipation time course around each
             assistance onset [s] (Fig. 4c).
