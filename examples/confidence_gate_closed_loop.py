@@ -4,9 +4,11 @@ the laps are, with and without ``LADConfig.assist_max_var``.
 The paper's policy assists whenever ``p(h = 1 | x) > W_h``. Near the edge of what one
 demonstration covers the probit ``p`` can sit just above 0.5; the gate (not in the paper) also
 asks that the How-to-Help variance ``V[f]`` be below a fraction of its prior ``sigma_f^2``.
-This script takes the reproduction's models after a single demonstration (the same
-demonstrations, orders and random drivers as ``ladjax reproduce``), drives the impaired driver
-with each gate, and prints where assistance happened.
+``ladjax reproduce`` sets the gate from the demonstrations (``auto``:
+``reproduce.calibrate_gate``); ``off`` is the paper's rule. This script takes the
+reproduction's models after a single demonstration (the same demonstrations, orders and random
+drivers as ``ladjax reproduce``), drives the impaired driver with each gate, and prints where
+assistance happened.
 
 ``--held-out-w-h`` also chooses ``W_h`` the usual way for a threshold, on data the models
 did not learn: each model predicts the demonstrations other than its own (test mode), and the
@@ -14,7 +16,8 @@ did not learn: each model predicts the demonstrations other than its own (test m
 ``h`` drives one more closed-loop row (gate off):
 
     python examples/confidence_gate_closed_loop.py --held-out-w-h  # the README's table, ~12 min
-    python examples/confidence_gate_closed_loop.py --gates none 0.7 --laps 4 --demos 3
+    python examples/confidence_gate_closed_loop.py --gates off auto 0.7 --seed 1
+    python examples/confidence_gate_closed_loop.py --gates off auto --laps 4 --demos 3
 
 Writes ``gate_closed_loop.json`` to ``--out``.
 """
@@ -36,8 +39,9 @@ from ladjax.sim import cached_env
 W_H_GRID = np.round(np.arange(0.30, 0.951, 0.05), 2)
 
 
-def _gate(text: str) -> float | None:
-    return None if text.lower() in ("none", "off") else float(text)
+def _gate(text: str) -> float | str | None:
+    t = text.lower()
+    return None if t in ("none", "off") else "auto" if t == "auto" else float(t)
 
 
 def held_out_f1(model_cfg, demos, orders, models, grid=W_H_GRID) -> list[dict]:
@@ -75,7 +79,7 @@ def held_out_f1(model_cfg, demos, orders, models, grid=W_H_GRID) -> list[dict]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--gates", nargs="+", type=_gate, default=[None, 0.7, 0.5])
+    ap.add_argument("--gates", nargs="+", type=_gate, default=[None, "auto", 0.7, 0.5])
     ap.add_argument("--demos", type=int, default=10, help="demonstrations recorded [10]")
     ap.add_argument("--permutations", type=int, default=15, help="models (one per order) [15]")
     ap.add_argument("--laps", type=int, default=20, help="closed-loop laps per gate [20]")
@@ -119,7 +123,16 @@ def main() -> None:
         f"{'gate':>6} {'W_h':>5} {'steps':>6} {'hard %':>7} {'soft':>5} {'left':>5} "
         f"{'early':>6} {'lap s':>7}"
     )
+    calibrated = None
+    if "auto" in args.gates:
+        calibrated = rep.calibrate_gate(cfg.model, demos, orders, models, rep.GATE_QUANTILE)
+        print(
+            f"auto gate: {calibrated['assist_max_var']} (the {rep.GATE_QUANTILE:.0%} quantile "
+            f"over {calibrated['steps']} held-out assisted steps)"
+        )
     for gate, w_h in runs:
+        if gate == "auto":
+            gate = calibrated["assist_max_var"]
         model_cfg = cfg.model.replace(assist_max_var=gate)
         run_models = models
         if w_h is not None:  # W_h is traced: the models' own field, not the config
@@ -142,7 +155,7 @@ def main() -> None:
         rows.append(row)
         lap = row["lap_time_s_median"]
         print(
-            f"{'off' if gate is None else gate:>6} {row['w_h']:>5.2f} {where['steps']:>6} "
+            f"{'off' if gate is None else f'{gate:.3g}':>6} {row['w_h']:>5.2f} {where['steps']:>6} "
             f"{100 * (where['hard_fraction'] or 0):>7.1f} {where['soft_right']:>5} "
             f"{where['left']:>5} {onset['early_laps']:>6} "
             f"{'-' if lap is None else f'{lap:.1f}':>7}"
@@ -151,7 +164,14 @@ def main() -> None:
     path = args.out / "gate_closed_loop.json"
     path.write_text(
         json.dumps(
-            rep.to_jsonable({"config": cfg.as_dict(), "rows": rows, "held_out_w_h": threshold}),
+            rep.to_jsonable(
+                {
+                    "config": cfg.as_dict(),
+                    "rows": rows,
+                    "held_out_w_h": threshold,
+                    "auto_gate": calibrated,
+                }
+            ),
             indent=1,
         )
     )

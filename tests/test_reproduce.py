@@ -11,14 +11,15 @@ import numpy as np
 import pytest
 
 from ladjax.experiments.reproduce import (
-    ASSIST_MAX_VAR,
     CHECKS,
     CONDITIONS,
+    GATE_QUANTILE,
     HOW_L_USER,
     ReproduceConfig,
     closed_loop,
     compute_checks,
     default_model,
+    gate_from_variances,
     ks_2samp,
     onset_attribution,
     permutation_orders,
@@ -115,8 +116,8 @@ def test_config_defaults_are_the_papers_protocol():
     assert (c.n_demos, c.n_permutations, c.course_name) == (10, 15, "fig3a")
     assert (c.model.k_max, c.model.capacity, c.model.tau) == (50, 50, 10)
     assert c.model.how.l_user == HOW_L_USER and c.model.when == LADConfig().when
-    assert c.model.assist_max_var == ASSIST_MAX_VAR and LADConfig().assist_max_var is None
-    assert c.model.replace(assist_max_var=None).w_h == LADConfig().w_h  # the paper's rule
+    assert c.gate_quantile == GATE_QUANTILE and c.model.assist_max_var is None
+    assert ReproduceConfig(gate_quantile=None).model.assist_max_var is None  # the paper's rule
     assert ReproduceConfig(course="real").course_name == "fig3b"
     q = ReproduceConfig.quick()
     assert q.n_demos < c.n_demos and q.model.k_max < c.model.k_max
@@ -130,9 +131,30 @@ def test_reproduce_gate_option_takes_a_fraction_or_off():
     gate = GateParam()
     assert gate.convert("0.5", None, None) == 0.5 and gate.convert("1", None, None) == 1.0
     assert gate.convert("off", None, None) == gate.convert("None", None, None) == GateParam.OFF
+    assert gate.convert("AUTO", None, None) == GateParam.AUTO
     for bad in ("0", "1.5", "-0.1", "half", "nan"):
-        with pytest.raises(click.BadParameter, match="fraction in"):
+        with pytest.raises(click.BadParameter, match="'auto', 'off' or a fraction in"):
             gate.convert(bad, None, None)
+
+
+def test_gate_is_set_from_the_demonstrations_or_fixed_not_both():
+    for bad in (0, 1.5, True, "0.9"):
+        with pytest.raises(ValueError, match="gate_quantile: expected None or a value"):
+            ReproduceConfig(gate_quantile=bad)
+    with pytest.raises(ValueError, match="gate_quantile=None for a fixed gate"):
+        ReproduceConfig(model=default_model(assist_max_var=0.7))
+    fixed = ReproduceConfig(model=default_model(assist_max_var=0.7), gate_quantile=None)
+    assert fixed.model.assist_max_var == 0.7
+
+
+def test_gate_from_variances_is_their_quantile_capped_at_one():
+    v = np.arange(101) / 100.0  # 0.00 .. 1.00
+    assert gate_from_variances(v, 0.99) == pytest.approx(0.99)
+    assert gate_from_variances(v, 0.5) == pytest.approx(0.5)
+    assert gate_from_variances(np.r_[v, np.nan], 0.5) == pytest.approx(0.5)  # NaN ignored
+    assert gate_from_variances(v + 0.5, 0.99) == 1.0  # a gate above the prior is no gate
+    assert gate_from_variances([], 0.99) is None
+    assert gate_from_variances([np.nan], 0.99) is None
 
 
 def test_to_jsonable_turns_nan_into_null():
@@ -155,14 +177,20 @@ def test_reproduce_command_tiny_run_writes_results_and_figures(tmp_path):
     out = tmp_path / "rep"
     args = ["reproduce", "--quick", "--demos", "3", "--permutations", "2", "--laps", "3"]
     args += ["--seconds", "30", "--k-max", "3", "--capacity", "8", "--no-adapt", "-o", str(out)]
-    args += ["--assist-max-var", "off"]  # the paper's rule (the default gates at 0.7)
+    # the default gate, set from the demonstrations (auto)
     r = CliRunner().invoke(main, args)
     assert r.exit_code == 0, r.output
     assert "paper" in r.output and "When: AUC, test phase (mixture)" in r.output
     s = json.loads((out / "fig3a_results.json").read_text())
 
     assert s["course"] == "fig3a" and s["config"]["n_demos"] == 3
-    assert s["config"]["model"]["assist_max_var"] is None
+    assert s["config"]["model"]["assist_max_var"] is None  # the gate is set per run:
+    assert s["config"]["gate_quantile"] == GATE_QUANTILE
+    gate = s["closed_loop"]["gate"]
+    assert gate["quantile"] == GATE_QUANTILE and gate["steps"] > 0
+    assert 0 < gate["assist_max_var"] <= 1
+    assert gate["rel_var_at"]["50%"] <= gate["rel_var_at"]["99%"]
+    assert "Confidence gate" in r.output
     assert len(s["permutations"]) == 2 and all(sorted(p) == [0, 1, 2] for p in s["permutations"])
     demo = s["demonstrations"]
     assert demo["n"] == 3 and all(h > 0 for h in demo["help_steps"]), "R1 reached in 30 s"

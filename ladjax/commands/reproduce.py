@@ -10,23 +10,26 @@ import click
 
 
 class GateParam(click.ParamType):
-    """A fraction in ``(0, 1]``, or ``off`` (also ``none``) for no gate."""
+    """``auto`` (from the demonstrations), ``off`` (also ``none``: no gate) or a fixed
+    fraction in ``(0, 1]``."""
 
-    name = "FRACTION|off"
-    OFF = "off"
+    name = "auto|off|FRACTION"
+    AUTO, OFF = "auto", "off"
 
     def convert(self, value, param, ctx):
-        if isinstance(value, float) or value == self.OFF:
+        if isinstance(value, float) or value in (self.AUTO, self.OFF):
             return value
         text = str(value).strip().lower()
         if text in ("off", "none"):
             return self.OFF
+        if text == self.AUTO:
+            return self.AUTO
         try:
             x = float(text)
         except ValueError:
-            self.fail(f"{value!r}: expected a fraction in (0, 1] or 'off'", param, ctx)
+            self.fail(f"{value!r}: expected 'auto', 'off' or a fraction in (0, 1]", param, ctx)
         if not 0.0 < x <= 1.0:
-            self.fail(f"{value!r}: expected a fraction in (0, 1] or 'off'", param, ctx)
+            self.fail(f"{value!r}: expected 'auto', 'off' or a fraction in (0, 1]", param, ctx)
         return x
 
 
@@ -77,9 +80,12 @@ class GateParam(click.ParamType):
 @click.option(
     "--assist-max-var",
     type=GateParam(),
-    default=None,
+    default="auto",
+    show_default=True,
     help="Confidence gate (not in the paper): the model assists only where V[f] < this "
-    "fraction of the How-to-Help sigma_f^2, in (0, 1]; 'off' runs the paper's rule [0.7].",
+    "fraction of the How-to-Help sigma_f^2. auto: the 99%% quantile of V[f] / sigma_f^2 over "
+    "the demonstrator's assisted steps in the demonstrations each model did not learn; off: "
+    "the paper's rule; or a fixed fraction in (0, 1].",
 )
 @click.option(
     "--single/--no-single",
@@ -145,7 +151,8 @@ def command(
         model["rebuild"] = rebuild
     if how_l_user is not None:
         model["how_l_user"] = how_l_user
-    if assist_max_var is not None:
+    if assist_max_var != GateParam.AUTO:  # a fixed gate or none
+        changes["gate_quantile"] = None
         model["assist_max_var"] = None if assist_max_var == GateParam.OFF else assist_max_var
     try:
         cfg = base.replace(model=base.model.replace(**model), **changes)

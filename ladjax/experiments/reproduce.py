@@ -71,23 +71,24 @@ RMSE and lap times match the paper's. ``ladjax reproduce --how-l-user 0.1`` runs
 verbatim."""
 
 
-ASSIST_MAX_VAR = 0.7
-"""The confidence gate of the reproduction's model (``LADConfig.assist_max_var``; not in the
-paper, which leaves policies that use the action's variance to future work, §4.3): assist only
-where the How-to-Help variance ``V[f]`` is below 0.7 of its prior ``sigma_f^2``. With the
-paper's rule alone, two or three of the 20 closed-loop models after one demonstration switch on
-at the end of the left turn L3, just before R1, with ``p(h)`` barely past 0.5 and ``V[f]`` at
-0.84-0.95 of the prior: the regressor has no demonstrated action there. The value was picked
-on seed 0 and then checked on seeds 1 and 2, which it had not seen (README, Results).
-``ladjax reproduce --assist-max-var off`` runs the paper's rule."""
+GATE_QUANTILE = 0.99
+"""The reproduction's confidence gate (``LADConfig.assist_max_var``; not in the paper, which
+leaves policies that use the action's variance to future work, §4.3) is set from the
+demonstrations, never from the closed loop: each closed-loop model (trained on one
+demonstration) predicts the demonstrations it did not learn, and the gate is this quantile of
+the How-to-Help relative variance ``V[f] / sigma_f^2`` over their steps where the demonstrator
+helped. So the model assists only in states at least as familiar as 99 % of the demonstrator's
+own assistance, seen from one demonstration. With the paper's rule alone, two or three of the
+20 Fig. 3a models switch on at the end of the left turn L3, just before R1, with ``p(h)``
+barely past 0.5 and ``V[f]`` at 0.84-0.95 of the prior (README, Results).
+``ladjax reproduce --assist-max-var off`` runs the paper's rule, ``--assist-max-var 0.7`` a
+fixed gate."""
 
 
 def default_model(**changes) -> LADConfig:
-    """The model of the reproduction: Table 1, with How-to-Help ``l_U`` = :data:`HOW_L_USER`
-    and the confidence gate :data:`ASSIST_MAX_VAR`."""
-    return (
-        LADConfig().replace(how_l_user=HOW_L_USER, assist_max_var=ASSIST_MAX_VAR).replace(**changes)
-    )
+    """The model of the reproduction: Table 1, except How-to-Help ``l_U`` = :data:`HOW_L_USER`
+    (the closed loop's confidence gate is set by :attr:`ReproduceConfig.gate_quantile`)."""
+    return LADConfig().replace(how_l_user=HOW_L_USER).replace(**changes)
 
 
 CONDITIONS = ("baseline", "impaired", "demonstrator", "model")
@@ -143,12 +144,15 @@ class ReproduceConfig:
         seconds: episode horizon [s] (default ``4 * course length [m] + 10``: enough for an
             impaired lap); demonstrations are trimmed to their longest real length.
         model: the LAD model's static config (default :func:`default_model`: Table 1 with
-            the How-to-Help user length-scale :data:`HOW_L_USER` and the confidence gate
-            :data:`ASSIST_MAX_VAR`).
+            the How-to-Help user length-scale :data:`HOW_L_USER`). A fixed
+            ``model.assist_max_var`` needs ``gate_quantile=None``.
         single_expert: also run the single-expert comparison (``K_max = 1``).
         before_s, after_s: the window of the anticipation time course around each
             assistance onset [s] (Fig. 4c).
         seed: seed of the episodes and the permutations.
+        gate_quantile: the closed loop's confidence gate from the demonstrations (see
+            :data:`GATE_QUANTILE` and :func:`calibrate_gate`), in ``(0, 1]``; ``None`` keeps
+            ``model.assist_max_var`` (``None`` there: the paper's rule).
     """
 
     course: str = "fig3a"
@@ -161,6 +165,7 @@ class ReproduceConfig:
     before_s: float = 5.0
     after_s: float = 2.0
     seed: int = 0
+    gate_quantile: float | None = GATE_QUANTILE
 
     def __post_init__(self):
         if self.course not in COURSES and not str(self.course).endswith(".xml"):
@@ -181,6 +186,16 @@ class ReproduceConfig:
             raise ValueError("model.with_assistant: the simulation experiment drops x_A (§5.3)")
         if self.before_s < 0 or self.after_s < 0:
             raise ValueError("before_s, after_s: expected >= 0 [s]")
+        q = self.gate_quantile
+        if q is not None:
+            if isinstance(q, bool) or not isinstance(q, int | float) or not 0 < q <= 1:
+                raise ValueError(f"gate_quantile: expected None or a value in (0, 1], got {q!r}")
+            if self.model.assist_max_var is not None:
+                raise ValueError(
+                    "gate_quantile: the gate is either set from the demonstrations "
+                    f"(gate_quantile) or fixed (model.assist_max_var={self.model.assist_max_var})"
+                    "; pass gate_quantile=None for a fixed gate"
+                )
 
     @property
     def course_name(self) -> str:
@@ -465,6 +480,45 @@ def run_permutation(cfg: LADConfig, demos, order, nb: int = 50, na: int = 20) ->
     }
 
 
+def gate_from_variances(rel_var, quantile: float) -> float | None:
+    """The gate for relative variances ``V[f] / sigma_f^2`` of assisted steps: their
+    ``quantile``, capped at 1; ``None`` (no gate) when there is none to place it on."""
+    v = np.asarray(rel_var, float).reshape(-1)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return None
+    return float(min(np.quantile(v, quantile), 1.0))
+
+
+def calibrate_gate(cfg: LADConfig, demos, orders, models, quantile: float) -> dict:
+    """The closed loop's confidence gate, from the demonstrations alone.
+
+    Each model (``models[i]``, trained on the first demonstration of ``orders[i]``) predicts
+    the other demonstrations of its order in test mode; the gate is the ``quantile`` of the
+    How-to-Help ``V[f] / sigma_f^2`` over their steps where the demonstrator helped
+    (:func:`gate_from_variances`).
+
+    Returns:
+        ``{"assist_max_var": gate or None, "quantile", "steps": assisted steps used,
+        "rel_var_at": {"50%", "90%", "99%"}: their quantiles}``.
+    """
+    rel = []
+    for order, model in zip(orders, models, strict=True):
+        rest = np.asarray(order[1:])
+        held = jax.tree_util.tree_map(lambda x, rest=rest: x[rest], demos)
+        _, out = replay(cfg, model, held, learn=False)
+        on = np.asarray(held.mask) & np.asarray(held.label.h).astype(bool)
+        rel.append(np.asarray(out.action_var, float)[on] / cfg.how.amplitude)
+    rel = np.concatenate(rel) if rel else np.zeros(0)
+    at = {f"{q:g}%": float(np.quantile(rel, q / 100)) for q in (50, 90, 99)} if rel.size else {}
+    return {
+        "assist_max_var": gate_from_variances(rel, quantile),
+        "quantile": quantile,
+        "steps": int(rel.size),
+        "rel_var_at": at,
+    }
+
+
 def _assist_hook(cfg: LADConfig):
     """The learned LAD step as the simulator's assist hook (predict only, no learning)."""
 
@@ -690,14 +744,23 @@ def run_reproduce(
 
     # 3. closed loop ----------------------------------------------------------------------
     t0 = time.perf_counter()
-    bar = progress("closed-loop laps (4 conditions)", len(CONDITIONS))
     single_demo_models = [r["first_state"] for r in runs["mixture"]]
-    loop = closed_loop(env, cfg.model, single_demo_models, cfg.n_laps, n_steps, cfg.seed, bar)
+    loop_model = cfg.model
+    gate = {"assist_max_var": cfg.model.assist_max_var, "quantile": None}
+    if cfg.gate_quantile is not None:
+        bar = progress("confidence gate from the demonstrations", 1)
+        gate = calibrate_gate(cfg.model, demos, orders, single_demo_models, cfg.gate_quantile)
+        loop_model = cfg.model.replace(assist_max_var=gate["assist_max_var"])
+        bar.update(1)
+        bar.close()
+    bar = progress("closed-loop laps (4 conditions)", len(CONDITIONS))
+    loop = closed_loop(env, loop_model, single_demo_models, cfg.n_laps, n_steps, cfg.seed, bar)
     bar.close()
     timing["closed_loop_s"] = time.perf_counter() - t0
     timing["total_s"] = time.perf_counter() - t_start
 
     summary = _summarise(cfg, env, demos, demo_laps, runs, loop, orders, nb, na, dt)
+    summary["closed_loop"]["gate"] = gate
     summary["timing"] = timing
     summary["machine"] = _machine()
     arrays = _arrays(runs, loop, demos, demo_res, nb, na, dt)
@@ -1026,6 +1089,20 @@ def table_rows(summary: dict) -> list[tuple[str, str, str]]:
     )
     mz = cl["model_assistance"]
     gap = _fmt(mz.get("outside_hard_max_m"), ".2f")
+    if "gate" in cl:
+        g = cl["gate"]
+        if g["assist_max_var"] is None:
+            text = "off (the paper's rule)"
+            if g.get("quantile") is not None:
+                text = "off (no demonstrated assistance to set it on)"
+        elif g.get("quantile") is not None:
+            text = (
+                f"{g['assist_max_var']:.3f} (the {g['quantile']:.0%} quantile over "
+                f"{g['steps']} held-out assisted steps)"
+            )
+        else:
+            text = f"{g['assist_max_var']:.3f} (fixed)"
+        rows.append(("Confidence gate, V[f] / sigma_f^2 <", text, "— (not in the paper)"))
     rows.append(
         (
             "Model assistance in hard turns",
