@@ -117,7 +117,8 @@ class LADConfig:
             paper's rule then takes over with a stop. How strict to be depends on the data:
             in the Fig. 3a closed loop (models after one demonstration) ``0.5`` also cut the
             takeovers off mid-turn, while ``0.7`` kept them and stopped the early takeovers
-            at the end of a left turn (``ladjax reproduce`` uses 0.7; README, Results).
+            at the end of a left turn (``ladjax reproduce`` sets it from the demonstrations,
+            :func:`ladjax.experiments.reproduce.calibrate_gate`; README, Results).
     """
 
     capacity: int = 50
