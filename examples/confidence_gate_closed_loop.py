@@ -118,11 +118,6 @@ def main() -> None:
         print(f"chosen W_h = {best['w_h']:.2f} (F1 {best['f1']:.4f})")
         runs.append((None, best["w_h"]))
 
-    rows = []
-    print(
-        f"{'gate':>6} {'W_h':>5} {'steps':>6} {'hard %':>7} {'soft':>5} {'left':>5} "
-        f"{'early':>6} {'lap s':>7}"
-    )
     calibrated = None
     if "auto" in args.gates:
         calibrated = rep.calibrate_gate(cfg.model, demos, orders, models, rep.GATE_QUANTILE)
@@ -130,7 +125,13 @@ def main() -> None:
             f"auto gate: {calibrated['assist_max_var']} (the {rep.GATE_QUANTILE:.0%} quantile "
             f"over {calibrated['steps']} held-out assisted steps)"
         )
+    rows = []
+    print(
+        f"{'gate':>6} {'W_h':>5} {'steps':>6} {'hard %':>7} {'soft':>5} {'left':>5} "
+        f"{'early':>6} {'lap s':>7}"
+    )
     for gate, w_h in runs:
+        source = "auto" if gate == "auto" else "fixed" if gate is not None else "off"
         if gate == "auto":
             gate = calibrated["assist_max_var"]
         model_cfg = cfg.model.replace(assist_max_var=gate)
@@ -145,6 +146,7 @@ def main() -> None:
         laps = loop["lap_time_s"]
         row = {
             "assist_max_var": gate,
+            "gate": source,
             "w_h": float(models[0].w_h) if w_h is None else w_h,
             "assistance": where,
             "early_laps": onset["early_laps"],

@@ -87,16 +87,24 @@ def test_grid_equals_per_configuration_params_and_compiles_nothing():
     # It stacked C device arrays per leaf with jnp.stack: a C-operand concatenation compiled
     # for every grid size (14 s at C = 4,096 on a CPU), so large sweeps stalled before running.
     cfg = policy.LADConfig(**SMALL)
+    # every field the experts' parameters read (and one they do not: w_gen) is varied
     axes = dict(
-        when_l_user=[0.5, 1.0, 2.0], how_amplitude=[0.02, 0.05], when_w_gen=[0.2, 0.6], w_h=[0.5]
+        when_l_user=[0.5, 2.0],
+        how_l_environment=[1.0, 3.0],
+        how_amplitude=[0.02, 0.05],
+        when_noise=[0.1, 0.3],
+        rho=[1.01, 1.5],
+        eps=[1e-3, 1e-2],
+        when_w_gen=[0.2, 0.6],
     )
     cfg.params(jnp.float32)  # warm the eager ops grid shares with params
-    for n in (3, 7):  # grids of new sizes
+    for n in (1, 3):  # grids of new sizes
         with backend_compiles() as compiles:
-            params, values = policy.grid(cfg, dtype=jnp.float32, **{**axes, "eps": [1e-3] * n})
+            params, values = policy.grid(cfg, dtype=jnp.float32, **axes, w_h=[0.5] * n)
         assert compiles == []
-    assert params.w_h.shape == (3 * 2 * 2 * 7,) and values["eps"].shape == (84,)
-    for i in (0, 5, 11, 83):
+    c = 2**7 * 3
+    assert params.w_h.shape == (c,) and values["eps"].shape == (c,)
+    for i in (0, 5, 11, 77, 200, c - 1):
         one = cfg.params(jnp.float32, **{k: float(v[i]) for k, v in values.items()})
         got = [x[i] for x in jax.tree_util.tree_leaves(params)]
         for a, b in zip(jax.tree_util.tree_leaves(one), got, strict=True):

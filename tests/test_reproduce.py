@@ -117,7 +117,6 @@ def test_config_defaults_are_the_papers_protocol():
     assert (c.model.k_max, c.model.capacity, c.model.tau) == (50, 50, 10)
     assert c.model.how.l_user == HOW_L_USER and c.model.when == LADConfig().when
     assert c.gate_quantile == GATE_QUANTILE and c.model.assist_max_var is None
-    assert ReproduceConfig(gate_quantile=None).model.assist_max_var is None  # the paper's rule
     assert ReproduceConfig(course="real").course_name == "fig3b"
     q = ReproduceConfig.quick()
     assert q.n_demos < c.n_demos and q.model.k_max < c.model.k_max
@@ -145,6 +144,73 @@ def test_gate_is_set_from_the_demonstrations_or_fixed_not_both():
         ReproduceConfig(model=default_model(assist_max_var=0.7))
     fixed = ReproduceConfig(model=default_model(assist_max_var=0.7), gate_quantile=None)
     assert fixed.model.assist_max_var == 0.7
+
+
+@pytest.mark.parametrize(
+    "arg, quantile, fixed",
+    [
+        (None, GATE_QUANTILE, None),
+        ("auto", GATE_QUANTILE, None),
+        ("off", None, None),
+        ("0.7", None, 0.7),
+    ],
+)
+def test_reproduce_command_maps_the_gate_option_onto_the_config(monkeypatch, arg, quantile, fixed):
+    from click.testing import CliRunner
+
+    import ladjax.experiments.reproduce as rep
+    from ladjax.cli import main
+
+    seen = []
+
+    def fake_run(cfg, progress=None):
+        seen.append(cfg)
+        raise SystemExit(0)  # stop before any work
+
+    monkeypatch.setattr(rep, "run_reproduce", fake_run)
+    args = ["reproduce", "--quick"] + ([] if arg is None else ["--assist-max-var", arg])
+    r = CliRunner().invoke(main, args)
+    assert r.exit_code == 0, r.output
+    (cfg,) = seen
+    assert cfg.gate_quantile == quantile and cfg.model.assist_max_var == fixed
+
+
+def test_calibrate_gate_uses_only_held_out_assisted_steps(monkeypatch):
+    import dataclasses
+
+    import ladjax.experiments.reproduce as rep
+    from ladjax import data
+
+    cfg = default_model(k_max=2, capacity=4)
+    amp = cfg.how.amplitude
+    demos = data.stack_demonstrations([data.assistance_task(40, seed=i)[0] for i in range(3)])
+    a = np.asarray(demos.label.a).copy()
+    a[..., 0] = np.arange(3)[:, None]  # each demonstration carries its index
+    h = np.asarray(demos.label.h).copy()
+    mask = np.asarray(demos.mask).copy()
+    h[:, 5:15] = True  # every demonstration has assisted steps
+    mask[:, -5:], h[:, -5:] = False, True  # padded steps never count, even with h = 1
+    demos = dataclasses.replace(demos, label=demos.label._replace(h=h, a=a), mask=mask)
+    calls = []
+
+    def replay(config, model, held, learn=True):
+        # V[f] / sigma_f^2 = 0.1 (index + 1) on every step of demonstration `index`
+        assert learn is False, "the gate is set in test mode"
+        idx = np.asarray(held.label.a)[:, 0, 0]
+        calls.append((model, tuple(idx.astype(int))))
+        var = amp * 0.1 * (idx[:, None] + 1.0) * np.ones(np.shape(held.mask))
+        return None, SimpleNamespace(action_var=var)
+
+    monkeypatch.setattr(rep, "replay", replay)
+    orders = [np.array([2, 0, 1]), np.array([1, 0, 2])]
+    g = rep.calibrate_gate(cfg, demos, orders, ["m0", "m1"], 1.0)
+    assert calls == [("m0", (0, 1)), ("m1", (0, 2))]  # each model predicts what it did not learn
+    on = mask & h
+    assert g["steps"] == int(on[[0, 1]].sum() + on[[0, 2]].sum())
+    assert g["assist_max_var"] == pytest.approx(0.3)  # demonstration 2, held out by order 2
+    g1 = rep.calibrate_gate(cfg, demos, orders[:1], ["m0"], 1.0)
+    assert g1["assist_max_var"] == pytest.approx(0.2)  # demonstration 2 trained m0: left out
+    assert g1["steps"] == int(on[[0, 1]].sum()) and g1["quantile"] == 1.0
 
 
 def test_gate_from_variances_is_their_quantile_capped_at_one():

@@ -83,7 +83,7 @@ class GateParam(click.ParamType):
     default="auto",
     show_default=True,
     help="Confidence gate (not in the paper): the model assists only where V[f] < this "
-    "fraction of the How-to-Help sigma_f^2. auto: the 99%% quantile of V[f] / sigma_f^2 over "
+    "fraction of the How-to-Help sigma_f^2. auto: the 99% quantile of V[f] / sigma_f^2 over "
     "the demonstrator's assisted steps in the demonstrations each model did not learn; off: "
     "the paper's rule; or a fixed fraction in (0, 1].",
 )

@@ -77,10 +77,11 @@ leaves policies that use the action's variance to future work, §4.3) is set fro
 demonstrations, never from the closed loop: each closed-loop model (trained on one
 demonstration) predicts the demonstrations it did not learn, and the gate is this quantile of
 the How-to-Help relative variance ``V[f] / sigma_f^2`` over their steps where the demonstrator
-helped. So the model assists only in states at least as familiar as 99 % of the demonstrator's
-own assistance, seen from one demonstration. With the paper's rule alone, two or three of the
-20 Fig. 3a models switch on at the end of the left turn L3, just before R1, with ``p(h)``
-barely past 0.5 and ``V[f]`` at 0.84-0.95 of the prior (README, Results).
+helped. So the gate lets through 99 % of the demonstrator's assistance states, as a model
+trained on one demonstration sees them. With the paper's rule alone, in one to three of the
+20 Fig. 3a laps the model switches on at the end of the left turn L3, just before R1, with
+``p(h)`` barely past 0.5 and ``V[f]`` at 0.84-0.95 of the prior (README, Results; the 99 %
+level was chosen on seed 0 and checked on seeds 1 and 2).
 ``ladjax reproduce --assist-max-var off`` runs the paper's rule, ``--assist-max-var 0.7`` a
 fixed gate."""
 
@@ -510,6 +511,7 @@ def calibrate_gate(cfg: LADConfig, demos, orders, models, quantile: float) -> di
         on = np.asarray(held.mask) & np.asarray(held.label.h).astype(bool)
         rel.append(np.asarray(out.action_var, float)[on] / cfg.how.amplitude)
     rel = np.concatenate(rel) if rel else np.zeros(0)
+    rel = rel[np.isfinite(rel)]
     at = {f"{q:g}%": float(np.quantile(rel, q / 100)) for q in (50, 90, 99)} if rel.size else {}
     return {
         "assist_max_var": gate_from_variances(rel, quantile),
