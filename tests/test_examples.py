@@ -18,6 +18,7 @@ SMALL = {
     "confidence_gate_closed_loop.py": [
         "--gates",
         "none",
+        "auto",
         "0.7",
         "--held-out-w-h",
         "--demos",
