@@ -50,17 +50,27 @@ def _demos(n_demos: int, steps: int):
     return train, test
 
 
+def _log(msg: str) -> None:
+    print(f"[{time.strftime('%H:%M:%S')}] {msg}", flush=True)
+
+
 def _run(cfg, n_configs, devices, train, test, repeats):
     w = np.linspace(0.2, 0.8, n_configs)
+    t0 = time.perf_counter()
     params, values = policy.grid(cfg, dtype=jnp.float32, when_w_gen=w)
+    _log(
+        f"{n_configs} configurations on {len(devices)} device(s): grid {time.perf_counter() - t0:.2f} s"
+    )
     t0 = time.perf_counter()
     policy.sweep(cfg, params, train, test, values=values, devices=devices)
     first = time.perf_counter() - t0
+    _log(f"  first call (compile + run) {first:.1f} s")
     times = []
-    for _ in range(repeats):
+    for i in range(repeats):
         t0 = time.perf_counter()
         res = policy.sweep(cfg, params, train, test, values=values, devices=devices)
         times.append(time.perf_counter() - t0)
+        _log(f"  call {i + 1}/{repeats}: {times[-1]:.2f} s")
     s = summarize(times)
     steps = n_configs * (train.n_steps * train.batch_shape[0] + test.n_steps)
     return {
@@ -107,7 +117,9 @@ def main() -> None:
         route_copy=choice[args.route_copy],
         pack_experts=choice[args.pack_experts],
     )
+    t0 = time.perf_counter()
     train, test = _demos(args.demos, args.steps)
+    _log(f"demonstrations {time.perf_counter() - t0:.1f} s")
     weak, strong = [], []
     for n in counts:
         dev = all_dev[:n]
