@@ -67,8 +67,8 @@ values by a tenth of a rad/s: in closed loop that feeds back (the chair turns sl
 state moves further from the data, the command shrinks further) and the chair stops in the
 first hard turn; test-phase angular RMSE is about 0.13 rad/s and 5-8 regressor experts are
 grown. With 1.0 (the When-to-Help column's value) one expert is grown, as in the paper, and
-RMSE and lap times match the paper's. ``ladjax reproduce --how-l-user 0.1`` runs Table 1
-verbatim."""
+RMSE and lap times match the paper's. ``ladjax reproduce --how-l-user 0.1 --assist-max-var
+off`` runs Table 1 and the paper's rule verbatim."""
 
 
 GATE_QUANTILE = 0.99
