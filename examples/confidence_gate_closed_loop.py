@@ -28,12 +28,10 @@ import argparse
 import json
 from pathlib import Path
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
 from ladjax.experiments import reproduce as rep
-from ladjax.policy import replay
 from ladjax.sim import cached_env
 
 W_H_GRID = np.round(np.arange(0.30, 0.951, 0.05), 2)
@@ -49,10 +47,7 @@ def held_out_f1(model_cfg, demos, orders, models, grid=W_H_GRID) -> list[dict]:
     ``grid``, over every model's prediction (test mode) of the demonstrations it did not learn.
     """
     p_help, h = [], []
-    for order, model in zip(orders, models, strict=True):
-        rest = np.asarray(order[1:])
-        held = jax.tree_util.tree_map(lambda x, rest=rest: x[rest], demos)
-        _, out = replay(model_cfg, model, held, learn=False)
+    for held, out in rep.held_out_predictions(model_cfg, demos, orders, models):
         mask = np.asarray(held.mask)
         p_help.append(np.asarray(out.p_help)[mask])
         h.append(np.asarray(held.label.h)[mask])

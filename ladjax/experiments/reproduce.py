@@ -491,11 +491,24 @@ def gate_from_variances(rel_var, quantile: float) -> float | None:
     return float(min(np.quantile(v, quantile), 1.0))
 
 
+def held_out_predictions(cfg: LADConfig, demos, orders, models):
+    """Each model's test-mode prediction of the demonstrations it did not learn.
+
+    ``models[i]`` was trained on the first demonstration of ``orders[i]`` (as
+    :func:`first_demonstration_models` makes them); yields ``(held, outputs)`` per order, with
+    ``held`` the ``(N - 1, T)`` demonstrations ``orders[i][1:]``.
+    """
+    for order, model in zip(orders, models, strict=True):
+        rest = np.asarray(order[1:])
+        held = jax.tree_util.tree_map(lambda x, rest=rest: x[rest], demos)
+        yield held, replay(cfg, model, held, learn=False)[1]
+
+
 def calibrate_gate(cfg: LADConfig, demos, orders, models, quantile: float) -> dict:
     """The closed loop's confidence gate, from the demonstrations alone.
 
-    Each model (``models[i]``, trained on the first demonstration of ``orders[i]``) predicts
-    the other demonstrations of its order in test mode; the gate is the ``quantile`` of the
+    Each model predicts the demonstrations it did not learn (:func:`held_out_predictions`);
+    the gate is the ``quantile`` of the
     How-to-Help ``V[f] / sigma_f^2`` over their steps where the demonstrator helped
     (:func:`gate_from_variances`).
 
@@ -504,10 +517,7 @@ def calibrate_gate(cfg: LADConfig, demos, orders, models, quantile: float) -> di
         "rel_var_at": {"50%", "90%", "99%"}: their quantiles}``.
     """
     rel = []
-    for order, model in zip(orders, models, strict=True):
-        rest = np.asarray(order[1:])
-        held = jax.tree_util.tree_map(lambda x, rest=rest: x[rest], demos)
-        _, out = replay(cfg, model, held, learn=False)
+    for held, out in held_out_predictions(cfg, demos, orders, models):
         on = np.asarray(held.mask) & np.asarray(held.label.h).astype(bool)
         rel.append(np.asarray(out.action_var, float)[on] / cfg.how.amplitude)
     rel = np.concatenate(rel) if rel else np.zeros(0)

@@ -209,13 +209,7 @@ class LADConfig:
                 ``assist_max_var`` belongs in :meth:`replace`, and changing it means another
                 compiled program, not another value.
         """
-        static = sorted(set(overrides) - set(TRACED_FIELDS))
-        if static:
-            raise ValueError(
-                f"{', '.join(static)}: not a traced hyper-parameter, so it cannot be given "
-                f"per configuration (traced: {', '.join(TRACED_FIELDS)}); use "
-                "LADConfig.replace for a static field"
-            )
+        check_traced(overrides)
         cfg = self.replace(**overrides) if overrides else self
         return jax.tree_util.tree_map(jnp.asarray, cfg.host_params(dtype))
 
@@ -247,6 +241,17 @@ class LADConfig:
             w_gen_when=np.asarray(self.when.w_gen, dtype),
             w_gen_how=np.asarray(self.how.w_gen, dtype),
             w_h=np.asarray(self.w_h, dtype),
+        )
+
+
+def check_traced(names) -> None:
+    """Raise a ``ValueError`` naming any of ``names`` that is not in :data:`TRACED_FIELDS`."""
+    static = sorted(set(names) - set(TRACED_FIELDS))
+    if static:
+        raise ValueError(
+            f"{', '.join(static)}: not a traced hyper-parameter, so it cannot be given "
+            f"per configuration (traced: {', '.join(TRACED_FIELDS)}); use "
+            "LADConfig.replace for a static field"
         )
 
 

@@ -41,7 +41,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from ladjax._compat import lazy_jit
 from ladjax.data.demonstration import Demonstration
 from ladjax.policy import metrics
-from ladjax.policy.config import LADConfig, LADParams
+from ladjax.policy.config import LADConfig, LADParams, check_traced
 from ladjax.policy.model import (
     LADState,
     PolicyOutput,
@@ -86,12 +86,12 @@ def grid(
         ``values[name]`` the ``(C,)`` setting of each configuration (the table's columns).
     """
     names = list(axes)
+    check_traced(names)
     lists = [np.atleast_1d(np.asarray(axes[n], dtype=float)).tolist() for n in names]
     for n, v in zip(names, lists, strict=True):
         if not v:
             raise ValueError(f"{n}: expected at least one value to sweep")
     combos = list(itertools.product(*lists)) if names else [()]
-    config.params(dtype, **dict(zip(names, combos[0], strict=True)))  # names a bad field
     # Stacked on the host and put on the device once: a jnp.stack of C device arrays per
     # leaf compiled a C-operand concatenation (14 s for C = 4,096 on a CPU; a GPU sweep of
     # 16,384 configurations did not get past it in 7 minutes).
