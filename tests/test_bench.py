@@ -61,6 +61,12 @@ SMALL = {
         "out.json",
         ["machine"],
     ),
+    "bench_sweep_profile.py": (
+        ["--configs", "4", "--demos", "1", "--steps", "20", "--k-max", "2", "--top", "5",
+         "--out", "{tmp}/out.json"],
+        "out.json",
+        ["machine", "summary", "by_file", "by_source_line", "top_operations"],
+    ),
     "bench_sweep_scaling.py": (
         ["--per-device", "4", "--strong", "4", "--demos", "1", "--steps", "20", "--k-max", "2",
          "--repeats", "1", "--out", "{tmp}/out.json"],
