@@ -174,10 +174,22 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--k-max", type=int, default=10)
     ap.add_argument("--top", type=int, default=40)
+    for flag in ("--route-copy", "--pack-experts"):
+        ap.add_argument(
+            flag,
+            choices=("auto", "on", "off"),
+            default="auto",
+            help=f"LADConfig.{flag[2:].replace('-', '_')} as in bench_sweep_scaling.py",
+        )
     ap.add_argument("--out", default="bench/results/sweep_profile.json")
     args = ap.parse_args()
 
-    cfg = policy.LADConfig(k_max=args.k_max)
+    choice = {"auto": None, "on": True, "off": False}
+    cfg = policy.LADConfig(
+        k_max=args.k_max,
+        route_copy=choice[args.route_copy],
+        pack_experts=choice[args.pack_experts],
+    )
     train = data.stack_demonstrations(
         [data.assistance_task(args.steps, seed=s)[0] for s in range(args.demos)]
     )

@@ -205,6 +205,33 @@ def test_assisting_program_refuses_a_step_that_changes_other_fields(monkeypatch)
         model.step(state, _obs(0))
 
 
+def test_step_without_how_outputs_learns_the_same_state():
+    # how_outputs=False (a sweep's training replay) routes the regressor only on h = 1 steps,
+    # inside the learning branch: the states must equal step's bit for bit, the When-to-Help
+    # outputs too, and the How-to-Help outputs read as "no prediction" (NaN, no assistance).
+    cfg = policy.LADConfig(**SMALL)
+    state = policy.init(cfg, cfg.params(jnp.float32))
+    full = jax.jit(functools.partial(policy.step, cfg))
+    lean = jax.jit(functools.partial(policy.step, cfg, how_outputs=False))
+    a, b = state, state
+    rng = np.random.default_rng(0)
+    for i in range(40):
+        h = np.bool_(rng.random() < 0.4 or i == 5)
+        label = Label(h=h, a=rng.normal(size=2).astype(np.float32))
+        if i == 30:  # a non-finite action label is skipped the same way by both
+            label = Label(h=np.True_, a=np.array([np.nan, 0.0], np.float32))
+        obs = _obs(i % 7) if i != 20 else _obs(laser=np.nan)  # one held input
+        a, oa = full(a, obs, label)
+        b, ob = lean(b, obs, label)
+        for leaf_a, leaf_b in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+            np.testing.assert_array_equal(np.asarray(leaf_a), np.asarray(leaf_b))
+        np.testing.assert_array_equal(oa.p_help, ob.p_help)
+        assert np.all(np.isnan(ob.action)) and np.isnan(ob.action_var)
+        assert not bool(ob.assist)
+        np.testing.assert_array_equal(ob.command, np.asarray(obs.user.command, np.float32))
+    assert int(a.n_help) > 5 and int(policy.count_experts(a)[1]) >= 1
+
+
 def test_donated_learning_step_updates_the_experts_in_place():
     # A learning step writes one expert per mixture; with donation XLA must not copy the
     # (K_max, capacity + 1, ...) expert arrays to do it (that doubled the step's cost).

@@ -29,6 +29,7 @@ import jax.numpy as jnp
 from jax.scipy.special import log_ndtr, ndtr
 from jaxtyping import Array, Bool, Float, Int
 
+from ladjax._branch import cond_or_keep
 from ladjax._compat import compiler_options
 from ladjax.data.types import Label, Observation, features
 from ladjax.data.validate import validate_label, validate_observation
@@ -145,9 +146,30 @@ def predict(config: LADConfig, state: LADState, window, *, rows=None) -> PolicyO
     rw, rh = (None, None) if rows is None else rows
     pw = when.predict(state.when, window, rows=rw)
     ph = how.predict(state.how, window, rows=rh)
+    return _output(config, state, pw, ph)
+
+
+def _output(config: LADConfig, state: LADState, pw, ph) -> PolicyOutput:
+    """The :class:`PolicyOutput` of the two mixtures' predictions; ``ph = None`` (no
+    How-to-Help prediction) gives NaN actions and no assistance."""
     z = pw.mean[0] / jnp.sqrt(pw.var + pw.noise)
     p = ndtr(z)
     n_when, n_how = count_experts(state)
+    if ph is None:
+        nan = jnp.full((), jnp.nan, z.dtype)
+        no = jnp.zeros((), bool)
+        return PolicyOutput(
+            p_help=p,
+            help_score=z,
+            assist=no,
+            action=jnp.full((2,), jnp.nan, z.dtype),
+            action_var=nan,
+            action_noise=nan,
+            command=jnp.zeros((2,), z.dtype),
+            n_experts_when=n_when,
+            n_experts_how=n_how,
+            valid=jnp.asarray(True),
+        )
     assist = (n_when > 0) & (n_how > 0) & (p > state.w_h)
     if config.assist_max_var is not None:
         assist = assist & (ph.var < config.assist_max_var * config.how.amplitude)
@@ -166,7 +188,12 @@ def predict(config: LADConfig, state: LADState, window, *, rows=None) -> PolicyO
 
 
 def step(
-    config: LADConfig, state: LADState, obs: Observation, label: Label | None = None
+    config: LADConfig,
+    state: LADState,
+    obs: Observation,
+    label: Label | None = None,
+    *,
+    how_outputs: bool = True,
 ) -> tuple[LADState, PolicyOutput]:
     """Push one observation, predict and act; learn from ``label`` when given.
 
@@ -176,6 +203,13 @@ def step(
         obs: one :class:`~ladjax.data.Observation` (unbatched; ``vmap`` for batches).
         label: optional :class:`~ladjax.data.Label` of this step (``h``: ``()``; ``a``: ``(2,)``).
             ``None`` and a label compile separately (at most two programs per config).
+        how_outputs: static. ``False`` skips the How-to-Help prediction where nothing needs
+            it: the output's ``action``, ``action_var`` and ``action_noise`` are NaN,
+            ``assist`` is ``False`` and ``command`` the user's, and the regressor routes the
+            window only on the steps it learns from (``h = 1``), inside that branch. The new
+            state is the same as with ``True``. For training replays scored on
+            When-to-Help alone (:func:`ladjax.policy.sweep`): routing reads every basis
+            vector of every expert, and most demonstrated steps have ``h = 0``.
 
     Returns:
         ``(new_state, output)``; ``output`` comes from the state *before* learning.
@@ -192,8 +226,13 @@ def step(
     when, how = mixtures(config)
     # Routing costs O(K_max x capacity) kernel evaluations per mixture: do it once per step
     # and share it between the prediction and the update (same state, same window).
-    rows = (when.kernel_rows(state.when, x), how.kernel_rows(state.how, x))
-    out = predict(config, state, x, rows=rows)
+    rows_when = when.kernel_rows(state.when, x)
+    pw = when.predict(state.when, x, rows=rows_when)
+    if how_outputs:
+        rows_how = how.kernel_rows(state.how, x)
+        out = _output(config, state, pw, how.predict(state.how, x, rows=rows_how))
+    else:
+        out = _output(config, state, pw, None)
     assist = out.assist & win.valid
     user = obs.user.command.astype(dtype)
     command = jnp.where(assist, out.action, user)
@@ -219,11 +258,26 @@ def step(
         # experts counts, the regressor's noise included: one left out costs a copy of the
         # whole float32 buffer of the regressor's experts (``ladjax.mixture.Stacked``).
         y = jnp.where(jnp.isfinite(out.help_score), y, jnp.nan)
-        how_ok = jnp.isfinite(out.action_var + out.action_noise) & jnp.all(jnp.isfinite(out.action))
-        a = jnp.where(how_ok, a, jnp.nan)
-        when_state, _ = when.update(state.when, x, y, step=state.n_labelled, rows=rows[0])
+        when_state, _ = when.update(state.when, x, y, step=state.n_labelled, rows=rows_when)
         learn_how = h & win.valid
-        how_state, _ = how.update(state.how, x, a, step=state.n_help, rows=rows[1], learn=learn_how)
+
+        def how_target(mean, var, noise):
+            return jnp.where(jnp.isfinite(var + noise) & jnp.all(jnp.isfinite(mean)), a, jnp.nan)
+
+        if how_outputs:
+            a_how = how_target(out.action, out.action_var, out.action_noise)
+            how_state, _ = how.update(
+                state.how, x, a_how, step=state.n_help, rows=rows_how, learn=learn_how
+            )
+        else:
+
+            def learn_from_help(how_state):
+                rows = how.kernel_rows(how_state, x)
+                ph = how.predict(how_state, x, rows=rows)
+                a_how = how_target(ph.mean, ph.var, ph.noise)
+                return how.update(how_state, x, a_how, step=state.n_help, rows=rows)
+
+            how_state, _ = cond_or_keep(learn_how, learn_from_help, state.how)
         # the counters drive the experts' shared schedules: a skipped sample does not count
         n_labelled = n_labelled + (win.valid & h_ok).astype(jnp.int32)
         n_help = n_help + (learn_how & a_ok).astype(jnp.int32)

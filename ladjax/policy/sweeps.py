@@ -125,11 +125,12 @@ def _batched_init(config: LADConfig, params: LADParams) -> LADState:
 batched_init = functools.wraps(_batched_init)(jax.jit(_batched_init, static_argnames=("config",)))
 
 
-def batched_step(config: LADConfig):
+def batched_step(config: LADConfig, *, how_outputs: bool = True):
     """``step`` vmapped over configurations sharing one observation stream:
-    ``(states, obs, label) -> (states, outputs)`` with states laid out as :data:`STATE_AXES`."""
+    ``(states, obs, label) -> (states, outputs)`` with states laid out as :data:`STATE_AXES`.
+    ``how_outputs`` as in :func:`~ladjax.policy.model.step`."""
     return jax.vmap(
-        functools.partial(step, config),
+        functools.partial(step, config, how_outputs=how_outputs),
         in_axes=(STATE_AXES, None, None),
         out_axes=(STATE_AXES, 0),
     )
@@ -189,17 +190,27 @@ def _sweep(
     test: Demonstration,
     keep_states: bool = False,
 ):
-    vstep = batched_step(config)
+    def scored(vstep):
+        def fn(s, obs, label):
+            s, out = vstep(s, obs, label)
+            return s, _keep(out)
 
-    def fn(s, obs, label):
-        s, out = vstep(s, obs, label)
-        return s, _keep(out)
+        return fn
 
+    # Training is scored on When-to-Help alone (auc_train), so its steps leave out the
+    # How-to-Help prediction and route the regressor only where it learns (h = 1). Routing
+    # reads every basis vector of both mixtures on every step; in the benchmark's
+    # demonstrations 70 % of the training steps have h = 0.
+    learn = scored(batched_step(config, how_outputs=False))
     states = _batched_init(config, params)
-    states, out_train = _scan_demos(fn, states, train, True, config.tau, config.dim)
-    tr = _score(out_train, train)
-    result = {"auc_train": tr["auc"]}
+    states, out_train = _scan_demos(learn, states, train, True, config.tau, config.dim)
+    result = {
+        "auc_train": jax.vmap(metrics.auc, in_axes=(0, None, None))(
+            _flat(out_train.p_help), train.label.h.reshape(-1), train.mask.reshape(-1)
+        )
+    }
     if test is not None:
+        fn = scored(batched_step(config))
         _, out_test = _scan_demos(fn, states, test, False, config.tau, config.dim)
         te = _score(out_test, test)
         result.update({f"{k}_test": v for k, v in te.items()})
