@@ -357,7 +357,13 @@ def init(
     )
 
 
-def _kernel_rows(expert: _Expert, state: MixtureState, x) -> Float[Array, "K M"]:
+def route_prefixes(k_max: int) -> tuple[int, ...]:
+    """The expert counts a bounded routing computes rows for (see :func:`kernel_rows`):
+    ``ceil(K/4)``, ``ceil(K/2)`` and ``K``, without repeats."""
+    return tuple(sorted({-(-k_max // 4), -(-k_max // 2), k_max}))
+
+
+def _kernel_rows(expert: _Expert, state: MixtureState, x, bound=None) -> Float[Array, "K M"]:
     """``kappa_k(b_j, x)`` for every expert ``k`` and slot ``j`` (0 on inactive slots)."""
     cfg = expert.config
     gp = expert.gp(_view(state.experts))
@@ -373,7 +379,24 @@ def _kernel_rows(expert: _Expert, state: MixtureState, x) -> Float[Array, "K M"]
     def one(kp, basis, act):
         return jnp.where(act, rows_fn(kp, basis, x) / amplitude(kp), 0.0)
 
-    return jax.vmap(one)(gp.params.kernel, bases, gp.active)
+    lead = (gp.params.kernel, bases, gp.active)
+    if bound is None:
+        return jax.vmap(one)(*lead)
+    k_max = state.active.shape[-1]
+    sizes = route_prefixes(k_max)
+
+    def prefix(n):
+        def rows():
+            r = jax.vmap(one)(*jax.tree_util.tree_map(lambda a: a[:n], lead))
+            return jnp.pad(r, ((0, k_max - n), (0, 0)))
+
+        return rows
+
+    # Slots fill in order and are never freed, so the active experts are a prefix: routing
+    # reads the bases of the smallest prefix that holds them. A switch on a shared (not
+    # vmapped) bound is a real branch; the experts beyond it are never read.
+    index = jnp.searchsorted(jnp.asarray(sizes[:-1]), jnp.asarray(bound), side="left")
+    return jax.lax.switch(index, [prefix(n) for n in sizes])
 
 
 def _distances(expert: _Expert, state: MixtureState, k_x) -> Float[Array, " K"]:
@@ -395,16 +418,22 @@ def route(
 
 
 def kernel_rows(
-    config: MixtureConfig, expert: _Expert, state: MixtureState, x
+    config: MixtureConfig, expert: _Expert, state: MixtureState, x, *, bound=None
 ) -> tuple[Float[Array, "K M"], Float[Array, " K"]]:
     """``(k_x, d)``: unit-variance kernel rows ``kappa_k(b_j, x)`` (0 on inactive slots) and
     the eq. 7 distances, for window ``x``. The ``O(K_max x capacity)`` part of routing;
     :func:`predict` and :func:`update` accept it as ``rows=`` so that predicting and then
     learning at the same window on the same state computes it once. A non-finite window
-    reads as zeros (its update is skipped anyway)."""
+    reads as zeros (its update is skipped anyway).
+
+    ``bound``: optional int scalar, at least the number of active experts (for a ``vmap``
+    over states, an *unbatched* bound that holds for every state, such as their maximum).
+    Routing then reads only the bases of the first of :func:`route_prefixes` experts that
+    covers it, in a real branch; the result is the same. Without it every expert's bases
+    are read."""
     x = check_window(expert.config, x, state.bv_sum.dtype)
     x = jnp.where(jnp.all(jnp.isfinite(x)), x, 0.0)
-    k_x = _kernel_rows(expert, state, x)
+    k_x = _kernel_rows(expert, state, x, bound)
     return k_x, _distances(expert, state, k_x)
 
 

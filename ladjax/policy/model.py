@@ -194,6 +194,7 @@ def step(
     label: Label | None = None,
     *,
     how_outputs: bool = True,
+    route_bound: tuple[Int[Array, ""], Int[Array, ""]] | None = None,
 ) -> tuple[LADState, PolicyOutput]:
     """Push one observation, predict and act; learn from ``label`` when given.
 
@@ -210,6 +211,11 @@ def step(
             state is the same as with ``True``. For training replays scored on
             When-to-Help alone (:func:`ladjax.policy.sweep`): routing reads every basis
             vector of every expert, and most demonstrated steps have ``h = 0``.
+        route_bound: optional ``(when, how)`` int scalars, each at least the number of
+            active experts of that mixture; under ``vmap``, unbatched bounds that hold for
+            every configuration (their maximum; :func:`ladjax.policy.sweep` passes them).
+            Routing then reads only the experts within the bound
+            (``ladjax.mixture.kernel_rows``); the result is the same.
 
     Returns:
         ``(new_state, output)``; ``output`` comes from the state *before* learning.
@@ -226,10 +232,11 @@ def step(
     when, how = mixtures(config)
     # Routing costs O(K_max x capacity) kernel evaluations per mixture: do it once per step
     # and share it between the prediction and the update (same state, same window).
-    rows_when = when.kernel_rows(state.when, x)
+    bound_when, bound_how = (None, None) if route_bound is None else route_bound
+    rows_when = when.kernel_rows(state.when, x, bound=bound_when)
     pw = when.predict(state.when, x, rows=rows_when)
     if how_outputs:
-        rows_how = how.kernel_rows(state.how, x)
+        rows_how = how.kernel_rows(state.how, x, bound=bound_how)
         out = _output(config, state, pw, how.predict(state.how, x, rows=rows_how))
     else:
         out = _output(config, state, pw, None)
@@ -272,7 +279,7 @@ def step(
         else:
 
             def learn_from_help(how_state):
-                rows = how.kernel_rows(how_state, x)
+                rows = how.kernel_rows(how_state, x, bound=bound_how)
                 ph = how.predict(how_state, x, rows=rows)
                 a_how = how_target(ph.mean, ph.var, ph.noise)
                 return how.update(how_state, x, a_how, step=state.n_help, rows=rows)

@@ -128,12 +128,23 @@ batched_init = functools.wraps(_batched_init)(jax.jit(_batched_init, static_argn
 def batched_step(config: LADConfig, *, how_outputs: bool = True):
     """``step`` vmapped over configurations sharing one observation stream:
     ``(states, obs, label) -> (states, outputs)`` with states laid out as :data:`STATE_AXES`.
-    ``how_outputs`` as in :func:`~ladjax.policy.model.step`."""
-    return jax.vmap(
-        functools.partial(step, config, how_outputs=how_outputs),
-        in_axes=(STATE_AXES, None, None),
-        out_axes=(STATE_AXES, 0),
-    )
+    ``how_outputs`` as in :func:`~ladjax.policy.model.step`.
+
+    Each mixture routes over the experts that some configuration uses: the largest number
+    of active experts over the configurations is passed to ``step`` as its (unbatched)
+    ``route_bound``. With few experts in use, as in a regressor that most configurations
+    fill with two of ten, routing skips the bases of the rest."""
+
+    def one(state, obs, label, bound):
+        return step(config, state, obs, label, how_outputs=how_outputs, route_bound=bound)
+
+    vstep = jax.vmap(one, in_axes=(STATE_AXES, None, None, None), out_axes=(STATE_AXES, 0))
+
+    def batched(states, obs, label):
+        n_when, n_how = count_experts(states)
+        return vstep(states, obs, label, (jnp.max(n_when), jnp.max(n_how)))
+
+    return batched
 
 
 def _flat(x, n_lead=2):
