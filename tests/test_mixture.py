@@ -312,6 +312,40 @@ def test_routing_without_the_copy_equals_routing_with_it(rng):
         mixture.mixture(learner, k_max=3, route_copy="yes")
 
 
+@pytest.mark.parametrize("keep", [True, False])
+def test_bounded_routing_equals_full_routing_and_reads_a_prefix(rng, keep):
+    # kernel_rows(bound=b) reads only the first route_prefixes(K) experts that cover b, in a
+    # real branch (also under vmap with a shared bound); rows and distances must be those of
+    # full routing for every bound that covers the active experts.
+    assert mixture.route_prefixes(10) == (3, 5, 10) and mixture.route_prefixes(1) == (1,)
+    learner = sogp.classifier(capacity=4, tau=2, dim=2)
+    ome = mixture.mixture(learner, k_max=12, route_copy=keep)
+    params = learner.params(lengthscale=2.0)
+    xs = jnp.asarray(rng.normal(size=(3, 40, 2, 2)) * 3.0)
+    ys = jnp.where(xs[..., -1, 0] > 0, 1.0, -1.0)
+    w_gens = jnp.asarray([0.1, 0.16, 0.18])  # one to a few experts
+    states = jax.vmap(lambda x, y, w: scan_updates(ome, ome.init(params, w_gen=w), x, y)[0])(
+        xs, ys, w_gens
+    )
+    n = np.asarray(states.active.sum(-1))
+    assert 1 <= n.min() < n.max() <= 6, n  # the prefixes of K = 12: 3, 6, 12
+    x = jnp.asarray(rng.normal(size=(2, 2)))
+    full = jax.vmap(ome.kernel_rows, in_axes=(0, None))(states, x)
+    shared = jax.jit(jax.vmap(lambda s, x, b: ome.kernel_rows(s, x, bound=b), (0, None, None)))
+    for b in (int(n.max()), 6, 12):
+        got = shared(states, x, b)
+        for a, c in zip(got, full, strict=True):  # equal up to the order of a sum (jit vs not)
+            np.testing.assert_allclose(np.asarray(a), np.asarray(c), rtol=1e-12, atol=1e-15)
+    for i in range(3):  # one state with its own count
+        one = jax.tree_util.tree_map(lambda a, i=i: a[i], states)
+        got = ome.kernel_rows(one, x, bound=int(n[i]))
+        np.testing.assert_allclose(np.asarray(got[1]), np.asarray(full[1][i]), rtol=1e-12)
+    jaxpr = jax.make_jaxpr(jax.vmap(lambda s, b: ome.kernel_rows(s, x, bound=b), (0, None)))(
+        states, 3
+    )
+    assert count_branches(jaxpr) == 1  # the switch stayed a branch under vmap
+
+
 @pytest.mark.parametrize(("backend", "keep"), [("cpu", True), ("gpu", False), ("tpu", False)])
 def test_routing_copy_by_default_only_where_the_backend_is_a_cpu(monkeypatch, backend, keep):
     monkeypatch.setattr(jax, "default_backend", lambda: backend)

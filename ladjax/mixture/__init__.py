@@ -18,6 +18,7 @@ from ladjax.mixture.ome import (
     default_pack_experts,
     default_route_copy,
     mixture,
+    route_prefixes,
 )
 from ladjax.mixture.stacked import Stacked, unstacked
 
@@ -31,5 +32,6 @@ __all__ = [
     "default_pack_experts",
     "default_route_copy",
     "mixture",
+    "route_prefixes",
     "unstacked",
 ]
