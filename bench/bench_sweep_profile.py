@@ -44,6 +44,8 @@ _OP_NAME = re.compile(r'op_name="([^"]*)"')
 _FILE = re.compile(r'source_file="([^"]*)"')
 _LINE = re.compile(r"source_line=(\d+)")
 _FRAME = re.compile(r"stack_frame_id=(\d+)")
+# control flow: on a CPU its thunk's time contains the thunks of its body, counted already
+_CONTROL = re.compile(r"=\s.*?\b(conditional|while|call)\(")
 
 
 def _log(msg: str) -> None:
@@ -135,6 +137,9 @@ def hlo_sources(hlo_text: str) -> dict[str, dict]:
     out = {}
     for body in comps.values():
         for name, line in body:
+            if _CONTROL.search(line):
+                out[name] = {"op_name": "control flow", "source": "control", "control": True}
+                continue
             m = meta(line)
             if (m is None or m["source"] == "?") and (c := _CALLS.search(line)):
                 m = of_comp(c.group(1)) or m
@@ -224,6 +229,7 @@ def main() -> None:
         plane, times = op_times(files[0])
 
     n_steps = args.demos * args.steps + args.steps
+    control = {op: times.pop(op) for op in list(times) if sources.get(op, {}).get("control")}
     total = sum(sum(v) for v in times.values())
     rows = []
     for op, d in times.items():
@@ -266,6 +272,9 @@ def main() -> None:
         "operations_per_step": n_calls / n_steps,
         "distinct_operations": len(rows),
         "unattributed_share": sum(r["share"] for r in rows if r["source"] == "?"),
+        # not in the totals: a CPU's loop and branch thunks span their bodies' thunks
+        "control_flow_s": sum(sum(v) for v in control.values()) / 1e6,
+        "control_flow_operations": sum(len(v) for v in control.values()),
     }
     for k, v in summary.items():
         print(f"{k}: {v:.4g}" if isinstance(v, float) else f"{k}: {v}")
