@@ -445,6 +445,24 @@ def test_vmapped_sweep_equals_separate_runs():
     assert "auc_test" in table and len(table.splitlines()) == 6
 
 
+def test_sweep_with_the_gpu_layouts_equals_the_cpu_layouts():
+    # A GPU sweep stores the experts per leaf and routes from their own bases; its vmapped
+    # writes (batched expert index, skipped updates dropped) must train the same models.
+    from ladjax.mixture import unstacked
+
+    cfg, params, trains, test, ref = _one_device_sweep()
+    gpu = cfg.replace(pack_experts=False, route_copy=False)
+    res = policy.sweep(gpu, params, trains, test, keep_states=True)
+    for k in ref.metrics:
+        np.testing.assert_allclose(res.metrics[k], ref.metrics[k], rtol=1e-9, err_msg=k)
+    for i in (0, N_SWEEP - 1):
+        a, b = unstacked(res.state(i)), unstacked(ref.state(i))
+        b = b._replace(when=b.when._replace(route_basis=a.when.route_basis))
+        b = b._replace(how=b.how._replace(route_basis=a.how.route_basis))
+        for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+            np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-9, atol=1e-12)
+
+
 def test_sweep_sharded_over_four_host_devices_equals_unsharded(tmp_path):
     # The single-device reference comes from this process (the previous test's sweep), so
     # the subprocess compiles only the sharded program.
