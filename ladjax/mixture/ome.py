@@ -430,8 +430,9 @@ def kernel_rows(
     learning at the same window on the same state computes it once. A non-finite window
     reads as zeros (its update is skipped anyway).
 
-    ``bound``: optional int scalar, at least the number of active experts (for a ``vmap``
-    over states, an *unbatched* bound that holds for every state, such as their maximum).
+    ``bound``: optional int scalar greater than the index of every active expert (the
+    number of active experts, since slots fill in order; for a ``vmap`` over states, an
+    *unbatched* bound that holds for every state, such as their maximum).
     Routing then reads only the bases of the first of :func:`route_prefixes` experts that
     covers it, in a real branch; the result is the same. Without it every expert's bases
     are read."""

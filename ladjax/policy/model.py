@@ -211,9 +211,10 @@ def step(
             state is the same as with ``True``. For training replays scored on
             When-to-Help alone (:func:`ladjax.policy.sweep`): routing reads every basis
             vector of every expert, and most demonstrated steps have ``h = 0``.
-        route_bound: optional ``(when, how)`` int scalars, each at least the number of
-            active experts of that mixture; under ``vmap``, unbatched bounds that hold for
-            every configuration (their maximum; :func:`ladjax.policy.sweep` passes them).
+        route_bound: optional ``(when, how)`` int scalars, each greater than the index of
+            every active expert of that mixture (its expert count, as slots fill in order);
+            under ``vmap``, unbatched bounds that hold for every configuration (their
+            maximum; :func:`ladjax.policy.sweep` passes them).
             Routing then reads only the experts within the bound
             (``ladjax.mixture.kernel_rows``); the result is the same.
 

@@ -130,19 +130,24 @@ def batched_step(config: LADConfig, *, how_outputs: bool = True):
     ``(states, obs, label) -> (states, outputs)`` with states laid out as :data:`STATE_AXES`.
     ``how_outputs`` as in :func:`~ladjax.policy.model.step`.
 
-    Each mixture routes over the experts that some configuration uses: the largest number
-    of active experts over the configurations is passed to ``step`` as its (unbatched)
-    ``route_bound``. With few experts in use, as in a regressor that most configurations
-    fill with two of ten, routing skips the bases of the rest."""
+    Each mixture routes over the experts that some configuration uses: one past the
+    highest active slot over all configurations (the largest expert count, as slots fill in
+    order) is passed to ``step`` as its unbatched ``route_bound``. With few experts in use,
+    as in a regressor that most configurations fill with two of ten, routing skips the
+    bases of the rest."""
 
     def one(state, obs, label, bound):
         return step(config, state, obs, label, how_outputs=how_outputs, route_bound=bound)
 
     vstep = jax.vmap(one, in_axes=(STATE_AXES, None, None, None), out_axes=(STATE_AXES, 0))
 
+    def extent(active):  # (C, K) -> () int32
+        slots = jnp.arange(1, active.shape[-1] + 1, dtype=jnp.int32)
+        return jnp.max(jnp.where(active, slots, 0))
+
     def batched(states, obs, label):
-        n_when, n_how = count_experts(states)
-        return vstep(states, obs, label, (jnp.max(n_when), jnp.max(n_how)))
+        bound = (extent(states.when.active), extent(states.how.active))
+        return vstep(states, obs, label, bound)
 
     return batched
 
