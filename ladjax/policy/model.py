@@ -157,30 +157,21 @@ def _output(config: LADConfig, state: LADState, pw, ph) -> PolicyOutput:
     n_when, n_how = count_experts(state)
     if ph is None:
         nan = jnp.full((), jnp.nan, z.dtype)
-        no = jnp.zeros((), bool)
-        return PolicyOutput(
-            p_help=p,
-            help_score=z,
-            assist=no,
-            action=jnp.full((2,), jnp.nan, z.dtype),
-            action_var=nan,
-            action_noise=nan,
-            command=jnp.zeros((2,), z.dtype),
-            n_experts_when=n_when,
-            n_experts_how=n_how,
-            valid=jnp.asarray(True),
-        )
-    assist = (n_when > 0) & (n_how > 0) & (p > state.w_h)
-    if config.assist_max_var is not None:
-        assist = assist & (ph.var < config.assist_max_var * config.how.amplitude)
+        mean, var, noise = jnp.full((2,), jnp.nan, z.dtype), nan, nan
+        assist = jnp.zeros((), bool)
+    else:
+        mean, var, noise = ph.mean, ph.var, ph.noise
+        assist = (n_when > 0) & (n_how > 0) & (p > state.w_h)
+        if config.assist_max_var is not None:
+            assist = assist & (var < config.assist_max_var * config.how.amplitude)
     return PolicyOutput(
         p_help=p,
         help_score=z,
         assist=assist,
-        action=ph.mean,
-        action_var=ph.var,
-        action_noise=ph.noise,
-        command=jnp.where(assist, ph.mean, 0.0),
+        action=mean,
+        action_var=var,
+        action_noise=noise,
+        command=jnp.where(assist, mean, 0.0),
         n_experts_when=n_when,
         n_experts_how=n_how,
         valid=jnp.asarray(True),

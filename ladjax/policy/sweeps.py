@@ -158,6 +158,13 @@ def _flat(x, n_lead=2):
     return x.reshape(x.shape[0], -1, *x.shape[n_lead + 1 :])
 
 
+def _auc(out: PolicyOutput, demo: Demonstration):
+    """``(C,)`` When-to-Help AUC of every configuration over ``demo``'s real steps."""
+    return jax.vmap(metrics.auc, in_axes=(0, None, None))(
+        _flat(out.p_help), demo.label.h.reshape(-1), demo.mask.reshape(-1)
+    )
+
+
 def _score(out: PolicyOutput, demo: Demonstration) -> dict:
     p = _flat(out.p_help)
     mask = demo.mask.reshape(-1)
@@ -183,7 +190,7 @@ def _score(out: PolicyOutput, demo: Demonstration) -> dict:
         _flat(out.assist), h, mask
     )
     return {
-        "auc": jax.vmap(metrics.auc, in_axes=(0, None, None))(p, h, mask),
+        "auc": _auc(out, demo),
         "rmse": jax.vmap(metrics.rmse, in_axes=(0, None, None))(action, a, help_mask),
         "nlpd": jax.vmap(metrics.nlpd, in_axes=(0, 0, None, None))(action, var, a, help_mask),
         "loglik": jnp.sum(jnp.where(mask, ll, 0.0), axis=1) / jnp.maximum(jnp.sum(mask), 1),
@@ -220,11 +227,7 @@ def _sweep(
     learn = scored(batched_step(config, how_outputs=False))
     states = _batched_init(config, params)
     states, out_train = _scan_demos(learn, states, train, True, config.tau, config.dim)
-    result = {
-        "auc_train": jax.vmap(metrics.auc, in_axes=(0, None, None))(
-            _flat(out_train.p_help), train.label.h.reshape(-1), train.mask.reshape(-1)
-        )
-    }
+    result = {"auc_train": _auc(out_train, train)}
     if test is not None:
         fn = scored(batched_step(config))
         _, out_test = _scan_demos(fn, states, test, False, config.tau, config.dim)
