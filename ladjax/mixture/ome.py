@@ -293,11 +293,7 @@ def _take(tree, k):
 def _put(tree, k, sub, do):
     if isinstance(tree, Stacked):
         return tree.put(k, sub, do)
-    # Where not ``do`` the write goes to slot K, out of range, and is dropped: no read of the
-    # old expert to select against.
-    k_max = jax.tree_util.tree_leaves(tree)[0].shape[0]
-    idx = jnp.where(do, k, k_max)
-    return jax.tree_util.tree_map(lambda a, b: a.at[idx].set(b, mode="drop"), tree, sub)
+    return jax.tree_util.tree_map(lambda a, b: a.at[k].set(jnp.where(do, b, a[k])), tree, sub)
 
 
 def _has_copy(state: MixtureState) -> bool:
