@@ -17,6 +17,13 @@ you want to explain, for example on one GPU::
 On a CPU the operations run on several threads, so their summed time can exceed the wall
 time. The profiled call is not a timing benchmark (the profiler slows it); compare its
 shares, not its seconds, with other runs.
+
+On a GPU, XLA runs most kernels inside CUDA command buffers (graphs), whose profile events
+name the buffer (``command_buffer_85``) and not the kernels in it. ``--command-buffers off``
+(the default) adds ``--xla_gpu_enable_command_buffer=`` to ``XLA_FLAGS`` so that every
+kernel shows, at the cost of one launch per kernel; ``keep`` profiles the program as it
+normally runs, and the summary's ``unattributed_share`` then says how much time only a
+buffer's name covers.
 """
 
 from __future__ import annotations
@@ -186,8 +193,18 @@ def main() -> None:
             default="auto",
             help=f"LADConfig.{flag[2:].replace('-', '_')} as in bench_sweep_scaling.py",
         )
+    ap.add_argument(
+        "--command-buffers",
+        choices=("off", "keep"),
+        default="off",
+        help="GPU only: off shows every kernel in the profile (see above); keep leaves XLA's",
+    )
     ap.add_argument("--out", default="bench/results/sweep_profile.json")
     args = ap.parse_args()
+    flags = os.environ.get("XLA_FLAGS", "")
+    if args.command_buffers == "off" and "xla_gpu_enable_command_buffer" not in flags:
+        # read when the backend starts, which nothing has made it do yet
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_gpu_enable_command_buffer=".strip()
 
     choice = {"auto": None, "on": True, "off": False}
     cfg = policy.LADConfig(
@@ -275,7 +292,14 @@ def main() -> None:
         # not in the totals: a CPU's loop and branch thunks span their bodies' thunks
         "control_flow_s": sum(sum(v) for v in control.values()) / 1e6,
         "control_flow_operations": sum(len(v) for v in control.values()),
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
     }
+    buffered = sum(r["share"] for r in rows if r["hlo_op"].startswith("command_buffer"))
+    if buffered > 0:
+        summary["note"] = (
+            f"{buffered:.0%} of the time ran in CUDA command buffers, which the profile names "
+            "but does not open: rerun with --command-buffers off to see their kernels"
+        )
     for k, v in summary.items():
         print(f"{k}: {v:.4g}" if isinstance(v, float) else f"{k}: {v}")
     print("\nby file:")
