@@ -19,6 +19,20 @@ def is_tracer(x) -> bool:
     return isinstance(x, Tracer)
 
 
+try:  # private, but the only way to see a trace that no argument shows (closed-over values)
+    from jax._src.core import trace_state_clean as _trace_state_clean
+except ImportError:  # pragma: no cover - depends on the installed JAX
+    _trace_state_clean = None
+
+
+def under_trace(args) -> bool:
+    """Whether a caller's ``jit``/``vmap``/``scan``/``grad`` is being traced (``args``: the
+    call's arguments, looked at only where JAX does not say)."""
+    if _trace_state_clean is not None:
+        return not _trace_state_clean()
+    return any(is_tracer(a) for a in jax.tree_util.tree_leaves(args))  # pragma: no cover
+
+
 _FAST_CPU = {"xla_cpu_experimental_ynn_fusion_type": ""}
 
 

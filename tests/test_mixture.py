@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import compile_count, count_branches
+from conftest import backend_compiles, compile_count, count_branches
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -399,6 +399,23 @@ def test_routing_and_update_compile_once(rng):
             pred(state, rng.normal(size=(2, 2)))
     assert compile_count(upd) == 1
     assert compile_count(pred) == 1
+
+
+def test_a_python_loop_of_unjitted_mixture_calls_compiles_once(rng):
+    learner = sogp.regressor(capacity=5, tau=2, dim=2)
+    ome = mixture.mixture(learner, k_max=4)
+    state = ome.init(learner.params(lengthscale=0.8, amplitude=0.2, noise=0.05), 0.5)
+    x = lambda: jnp.asarray(rng.normal(size=(2, 2)) * 2.0)
+    state, _ = ome.update(state, x(), jnp.asarray(rng.normal()))
+    ome.predict(state, x())
+    ome.route(state, x())
+    with backend_compiles() as compiles:
+        for _ in range(15):
+            state, _ = ome.update(state, x(), jnp.asarray(rng.normal()))
+            ome.predict(state, x())
+            ome.route(state, x())
+    assert compiles == []
+    assert int(state.n_seen) == 16
 
 
 def test_non_finite_sample_is_skipped_and_spawns_nothing():

@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import compile_count
+from conftest import backend_compiles, compile_count
 
 from ladjax import sogp
 
@@ -30,6 +30,23 @@ def test_update_compiles_once_across_values_and_eps():
         predict(state, _xy(99)[0])
     assert compile_count(update) == 1
     assert compile_count(predict) == 1
+
+
+@pytest.mark.parametrize("make", [sogp.regressor, sogp.oiesgp_regressor])
+def test_a_python_loop_of_unjitted_calls_compiles_once(make):
+    # Called eagerly, the loops and branches inside an update would be compiled anew on every
+    # call (about a second each, with memory that grows): the learner's functions are jitted.
+    gp = make(CAP, TAU, D)
+    state = gp.init(gp.params(dtype=jnp.float32))
+    state, _ = gp.update(state, *_xy(0), **({"step": 0} if make is sogp.oiesgp_regressor else {}))
+    gp.predict(state, _xy(1)[0])
+    with backend_compiles() as compiles:
+        for j in range(CAP + 3):  # through growth, full capacity and deletions
+            kw = {"step": j + 1} if make is sogp.oiesgp_regressor else {}
+            state, _ = gp.update(state, *_xy(10 + j), **kw)
+            gp.predict(state, _xy(50 + j)[0])
+    assert compiles == []
+    assert int(state.gp.size if hasattr(state, "gp") else state.size) == CAP
 
 
 def test_hot_path_has_no_python_control_flow_on_values():

@@ -45,6 +45,7 @@ from jaxtyping import Array, Bool, Float, Int
 
 from ladjax._branch import cond_or_keep
 from ladjax._compat import is_tracer
+from ladjax._jit import jit_checked
 from ladjax.kernels import amplitude
 from ladjax.mixture.stacked import Stacked
 from ladjax.sogp.config import SOGPConfig
@@ -573,6 +574,10 @@ class OnlineMixture(NamedTuple):
     - ``bv_sums(state) -> (K,)``: every ``S_k`` recomputed from scratch (for checks).
     - ``sync_routing(state)``: the state with its routing copy of the bases re-derived
       (needed only after editing ``state.experts`` by hand).
+
+    All but ``init`` and ``params`` come jitted (once per input shape), so a Python loop over
+    samples runs compiled code (see :mod:`ladjax.sogp.learner`); inside your own ``jit``,
+    ``vmap`` or ``scan`` they are inlined.
     """
 
     config: MixtureConfig
@@ -626,15 +631,26 @@ def mixture(
         pack_experts = default_pack_experts()
     config = MixtureConfig(k_max, combine, route_copy, pack_experts)
     expert = _adapt(learner)
+    cfg = expert.config
+
+    def check_x(state, x, **kw):
+        return (state, check_window(cfg, x, state.bv_sum.dtype)), kw
+
+    def check_xy(state, x, y, **kw):
+        dtype = state.bv_sum.dtype
+        return (state, check_window(cfg, x, dtype), check_target(cfg, y, dtype)), kw
+
     return OnlineMixture(
         config=config,
         expert=learner,
         init=functools.partial(init, config, expert),
-        update=functools.partial(update, config, expert),
-        predict=functools.partial(predict, config, expert),
-        route=functools.partial(route, config, expert),
-        kernel_rows=functools.partial(kernel_rows, config, expert),
+        update=jit_checked(functools.partial(update, config, expert), check_xy, doc=update),
+        predict=jit_checked(functools.partial(predict, config, expert), check_x, doc=predict),
+        route=jit_checked(functools.partial(route, config, expert), check_x, doc=route),
+        kernel_rows=jit_checked(
+            functools.partial(kernel_rows, config, expert), check_x, doc=kernel_rows
+        ),
         params=learner.params,
-        bv_sums=functools.partial(_bv_sums, expert),
-        sync_routing=functools.partial(sync_routing, config, expert),
+        bv_sums=jit_checked(functools.partial(_bv_sums, expert), doc=_bv_sums),
+        sync_routing=jit_checked(functools.partial(sync_routing, config, expert), doc=sync_routing),
     )

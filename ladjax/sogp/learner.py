@@ -1,8 +1,11 @@
 """Bundled learners in the optax style: ``gp = regressor(...)``, then ``gp.init/update/predict``.
 
 ``SparseOnlineGP`` is a ``NamedTuple`` of pure functions closed over a static
-:class:`SOGPConfig`; jit them directly (``jax.jit(gp.update)``), ``vmap`` them over states,
-``lax.scan`` them over time.
+:class:`SOGPConfig`; ``vmap`` them over states, ``lax.scan`` them over time. ``update`` and
+``predict`` come jitted (once per input shape), so a plain Python loop over samples runs
+compiled code: called unjitted, their loops and branches would be traced and compiled anew on
+every call (about a second each, and memory that grows with every call). Inside your own
+``jit``, ``vmap`` or ``scan`` they are inlined like any other function.
 """
 
 from __future__ import annotations
@@ -11,10 +14,12 @@ import functools
 from collections.abc import Callable
 from typing import NamedTuple
 
+from ladjax._jit import jit_checked
 from ladjax.sogp import predict as _predict
 from ladjax.sogp import state as _state
 from ladjax.sogp import update as _update
 from ladjax.sogp.config import DeletionScore, KernelName, SOGPConfig, SOGPParams, make_params
+from ladjax.sogp.update import check_target, check_window
 
 
 class SparseOnlineGP(NamedTuple):
@@ -35,11 +40,23 @@ class SparseOnlineGP(NamedTuple):
 
 def from_config(config: SOGPConfig) -> SparseOnlineGP:
     """The learner for a given static configuration."""
+
+    def check_update(state, x, y, **kw):
+        dtype = state.mean.dtype
+        return (state, check_window(config, x, dtype), check_target(config, y, dtype)), kw
+
+    def check_predict(state, x, **kw):
+        return (state, check_window(config, x, state.mean.dtype)), kw
+
     return SparseOnlineGP(
         config=config,
         init=functools.partial(_state.init, config),
-        update=functools.partial(_update.update, config),
-        predict=functools.partial(_predict.predict, config),
+        update=jit_checked(
+            functools.partial(_update.update, config), check_update, doc=_update.update
+        ),
+        predict=jit_checked(
+            functools.partial(_predict.predict, config), check_predict, doc=_predict.predict
+        ),
         params=functools.partial(make_params, config),
     )
 

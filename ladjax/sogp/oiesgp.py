@@ -30,6 +30,7 @@ import numpy as np
 from jaxtyping import Array, Bool, Float
 
 from ladjax._branch import cond_or_keep
+from ladjax._jit import jit_checked
 from ladjax.sogp import predict as _predict
 from ladjax.sogp import state as _state
 from ladjax.sogp.config import DeletionScore, KernelName, SOGPConfig, SOGPParams, make_params
@@ -122,6 +123,9 @@ class OIESGP:
     def update(self, state: OIESGPState, x, y, *, step=None) -> tuple[OIESGPState, OIESGPInfo]:
         """One sample: gradient, GP update, SNGD accumulate/step, rebuild when it stepped.
 
+        Jitted (once per model and input shape; see :mod:`ladjax.sogp.learner` for why), and
+        inlined inside your own ``jit``, ``vmap`` or ``scan``.
+
         Args:
             state: current state.
             x: ``(tau, dim)`` window.
@@ -129,6 +133,9 @@ class OIESGP:
             step: optional *unbatched* int scalar, the number of samples every configuration
                 has seen before this one; drives the SNGD and re-factorisation schedules.
         """
+        return _update(self, state, x, y, step)
+
+    def _update(self, state: OIESGPState, x, y, step) -> tuple[OIESGPState, OIESGPInfo]:
         cfg = self.config
         dtype = state.gp.mean.dtype
         x = check_window(cfg, x, dtype)
@@ -182,12 +189,33 @@ class OIESGP:
 
     def predict(self, state: OIESGPState, x, *, k=None):
         """Posterior at window ``x`` with the model's (averaged) hyper-parameters; ``k``:
-        optional kernel vector of ``x`` computed beforehand (see ``ladjax.sogp.predict``)."""
-        return _predict.predict(self.config, state.gp, x, k=k)
+        optional kernel vector of ``x`` computed beforehand (see ``ladjax.sogp.predict``).
+        Jitted, like :meth:`update`."""
+        return _predict_gp(self.config, state.gp, x, k)
 
     def lengthscales(self, state: OIESGPState):
         """Current length-scales per input dimension (the paper's Fig. 6), in input units."""
         return jnp.exp(state.gp.params.kernel.log_lengthscale)
+
+
+# The model is hashable (a frozen dataclass of static settings): equal models share programs.
+def _check_update(model: OIESGP, state: OIESGPState, x, y, step):
+    dtype = state.gp.mean.dtype
+    x, y = check_window(model.config, x, dtype), check_target(model.config, y, dtype)
+    return (model, state, x, y, step), {}
+
+
+def _check_predict(config: SOGPConfig, gp: SOGPState, x, k):
+    return (config, gp, check_window(config, x, gp.mean.dtype), k), {}
+
+
+# The model is hashable (a frozen dataclass of static settings): equal models share programs.
+_update = jit_checked(OIESGP._update, _check_update, static_argnums=(0,))
+_predict_gp = jit_checked(
+    lambda config, gp, x, k: _predict.predict(config, gp, x, k=k),
+    _check_predict,
+    static_argnums=(0,),
+)
 
 
 def _mask(config: SOGPConfig) -> tuple[bool, ...]:
