@@ -30,8 +30,8 @@ def jit_checked(
     ``check(*args, **kwargs) -> (args, kwargs)`` runs the boundary checks before ``jax.jit``
     sees the arguments, so that their errors name the field, shape and units (``jax.jit``
     would otherwise reject a non-array first, with a message about abstract values), and hands
-    back the checked arguments as arrays. The checks look only at structure, shapes and dtypes,
-    so running them again inside ``fn`` costs nothing at run time.
+    back the checked arguments as arrays. Under a caller's trace ``check`` is skipped: ``fn``
+    runs the same checks on the tracers, and the caller's program stays as it was.
 
     Args:
         fn: a pure function of arrays and pytrees (config already bound, or static leading
@@ -47,10 +47,10 @@ def jit_checked(
     jitted = jax.jit(fn, static_argnums=static_argnums, compiler_options=compiler_options())
 
     def call(*args, **kwargs):
+        if under_trace((args, kwargs)):
+            return fn(*args, **kwargs)  # fn checks its own arguments; the caller's program
         if check is not None:
             args, kwargs = check(*args, **kwargs)
-        if under_trace((args, kwargs)):
-            return fn(*args, **kwargs)
         return jitted(*args, **kwargs)
 
     functools.update_wrapper(call, doc if doc is not None else fn)
