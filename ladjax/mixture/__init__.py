@@ -5,8 +5,8 @@ Quick use::
     gp = ladjax.sogp.regressor(capacity=50, tau=10, dim=4)
     ome = ladjax.mixture.mixture(gp, k_max=50)
     state = ome.init(gp.params(lengthscale=0.1, amplitude=0.05, noise=0.01), w_gen=0.3)
-    state, info = jax.jit(ome.update)(state, window, y)   # info.expert, info.spawned
-    pred = jax.jit(ome.predict)(state, window)             # Prediction(mean, var, noise)
+    state, info = ome.update(state, window, y)   # info.expert, info.spawned
+    pred = ome.predict(state, window)            # Prediction(mean, var, noise)
 """
 
 from ladjax.mixture.ome import (

@@ -622,8 +622,8 @@ def mixture(
         gp = ladjax.sogp.regressor(capacity=50, tau=10, dim=4)
         ome = ladjax.mixture.mixture(gp, k_max=50)
         state = ome.init(gp.params(lengthscale=0.1, amplitude=0.05, noise=0.01), w_gen=0.3)
-        state, info = jax.jit(ome.update)(state, window, y)
-        pred = jax.jit(ome.predict)(state, window)
+        state, info = ome.update(state, window, y)
+        pred = ome.predict(state, window)
     """
     if route_copy is None:
         route_copy = default_route_copy()

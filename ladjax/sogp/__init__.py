@@ -4,8 +4,8 @@ Quick use::
 
     gp = ladjax.sogp.regressor(capacity=50, tau=10, dim=19)
     state = gp.init(gp.params(lengthscale=1.0, amplitude=0.05, noise=0.01))
-    state, info = jax.jit(gp.update)(state, window, y)
-    pred = gp.predict(state, window)        # Prediction(mean (p,), var, noise)
+    state, info = gp.update(state, window, y)   # compiled once per shape; or inside lax.scan
+    pred = gp.predict(state, window)            # Prediction(mean (p,), var, noise)
 """
 
 from ladjax.sogp.config import SOGPConfig, SOGPParams, make_params
