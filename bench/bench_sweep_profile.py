@@ -34,16 +34,37 @@ import dataclasses
 import glob
 import os
 import re
+import sys
 import tempfile
 import time
 
-import jax
-import jax.numpy as jnp
-import numpy as np
-from common import machine_info, write_json
 
-from ladjax import data, policy
-from ladjax.policy import sweeps
+def _command_buffers_off(argv: list[str]) -> bool:
+    """``--command-buffers off`` (the default), read before ``argparse`` runs."""
+    for i, a in enumerate(argv):
+        if a.startswith("--command-buffers="):
+            return a.split("=", 1)[1] != "keep"
+        if a == "--command-buffers" and i + 1 < len(argv):
+            return argv[i + 1] != "keep"
+    return True
+
+
+# Set inside main() the flag was ignored on a GPU (XLA had read its flags by then), so it goes
+# into the environment before JAX is imported.
+if _command_buffers_off(sys.argv) and "xla_gpu_enable_command_buffer" not in os.environ.get(
+    "XLA_FLAGS", ""
+):
+    os.environ["XLA_FLAGS"] = (
+        os.environ.get("XLA_FLAGS", "") + " --xla_gpu_enable_command_buffer="
+    ).strip()
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+from common import machine_info, write_json  # noqa: E402
+
+from ladjax import data, policy  # noqa: E402
+from ladjax.policy import sweeps  # noqa: E402
 
 _INSTR = re.compile(r"^\s*(?:ROOT\s+)?%?([\w.\-]+)\s*=")
 _CALLS = re.compile(r"calls=%?([\w.\-]+)")
@@ -200,11 +221,7 @@ def main() -> None:
         help="GPU only: off shows every kernel in the profile (see above); keep leaves XLA's",
     )
     ap.add_argument("--out", default="bench/results/sweep_profile.json")
-    args = ap.parse_args()
-    flags = os.environ.get("XLA_FLAGS", "")
-    if args.command_buffers == "off" and "xla_gpu_enable_command_buffer" not in flags:
-        # read when the backend starts, which nothing has made it do yet
-        os.environ["XLA_FLAGS"] = f"{flags} --xla_gpu_enable_command_buffer=".strip()
+    args = ap.parse_args()  # --command-buffers was applied at import (above)
 
     choice = {"auto": None, "on": True, "off": False}
     cfg = policy.LADConfig(
