@@ -11,6 +11,7 @@ plain function, so the caller's program is the same as without this wrapper.
 from __future__ import annotations
 
 import functools
+import inspect
 from collections.abc import Callable
 
 import jax
@@ -54,5 +55,9 @@ def jit_checked(
         return jitted(*args, **kwargs)
 
     functools.update_wrapper(call, doc if doc is not None else fn)
+    try:  # the call's own arguments (fn with its config bound), not those of ``doc``
+        call.__signature__ = inspect.signature(fn)
+    except (TypeError, ValueError):  # pragma: no cover - a callable without a signature
+        pass
     call.jitted = jitted
     return call

@@ -1,5 +1,7 @@
 """API contract: one compile per shape, vmap over states, clear errors, non-finite samples."""
 
+import inspect
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -47,6 +49,8 @@ def test_a_python_loop_of_unjitted_calls_compiles_once(make):
             gp.predict(state, _xy(50 + j)[0])
     assert compiles == []
     assert int(state.gp.size if hasattr(state, "gp") else state.size) == CAP
+    # help() shows the call's own arguments, not those of the function with its config
+    assert list(inspect.signature(gp.update).parameters)[:3] == ["state", "x", "y"]
 
 
 def test_hot_path_has_no_python_control_flow_on_values():
