@@ -15,6 +15,7 @@ import os
 
 import jax.numpy as jnp
 import numpy as np
+from tqdm import tqdm
 
 from ladjax import data, policy
 
@@ -49,7 +50,12 @@ def main() -> None:
     params, values = policy.grid(
         model.config, dtype=jnp.float32, w_h=[0.3, 0.5, 0.7, 0.9], when_w_gen=[0.2, 0.4, 0.6]
     )
-    result = policy.sweep(model.config, params, train, test, values=values)
+    # chunk=4: at most 4 configurations a call, all calls one compiled program (for sweeps
+    # larger than the device's memory); progress= is told after each call.
+    with tqdm(total=len(params.w_h), desc="sweep", unit="config") as bar:
+        result = policy.sweep(
+            model.config, params, train, test, values=values, chunk=4, progress=bar.update
+        )
     print("\nsweep (best first):")
     print(result.table(sort_by="loglik_test", top=6))
 

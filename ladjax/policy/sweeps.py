@@ -30,7 +30,7 @@ import functools
 import itertools
 import json
 import os
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import NamedTuple
 
 import jax
@@ -345,6 +345,8 @@ def sweep(
     values: Mapping[str, np.ndarray] | None = None,
     devices: Sequence[jax.Device] | None = None,
     keep_states: bool = False,
+    chunk: int | None = None,
+    progress: Callable[[int], object] | None = None,
 ) -> SweepResult:
     """Replay ``train`` (prequential) then ``test`` (predict only) through ``C`` models.
 
@@ -360,6 +362,15 @@ def sweep(
             like the sweep: at ``K_max = 10`` in float32, 1.5 MB a configuration (2.3 MB
             with a CPU's routing copy), so leave this off for sweeps of many thousands of
             configurations unless they fit.
+        chunk: at most this many configurations a call (rounded up to a multiple of the
+            device count); a larger sweep runs as successive calls of this size, the last
+            padded to it, so that all of them share one compile. The results are those of
+            one call. Use it for sweeps whose models do not fit the devices at once (1.5 MB
+            a configuration at ``K_max = 10``), or to run at a device's best size: one H100
+            ran 16,384 configurations a call 5% faster than 32,768 (README, GPU).
+            ``None``: every configuration in one call.
+        progress: called with the number of configurations finished after each call (for
+            example ``tqdm(total=C).update``).
 
     Returns:
         A :class:`SweepResult` with one row per configuration.
@@ -372,11 +383,25 @@ def sweep(
             f"params: expected a leading configuration axis (C,) on every leaf, e.g. from "
             f"ladjax.policy.grid; w_h has shape {np.shape(params.w_h)}"
         )
+    if chunk is not None and (isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1):
+        raise ValueError(f"chunk: expected a positive number of configurations, got {chunk!r}")
     # the metadata is static and unread: left on, every recording would be its own compile
     train = dataclasses.replace(_as_batch(train), metadata=())
     test = None if test is None else dataclasses.replace(_as_batch(test), metadata=())
     mesh = _mesh(devices)
     n_dev = mesh.devices.size
+    if chunk is not None and c > chunk:
+        return _sweep_in_chunks(
+            config,
+            params,
+            train,
+            test,
+            values,
+            mesh,
+            keep_states,
+            -(-chunk // n_dev) * n_dev,
+            progress,
+        )
     padded = -(-c // n_dev) * n_dev
     if padded != c:  # repeat the last configuration; its rows are dropped below
         params = jax.tree_util.tree_map(
@@ -391,4 +416,51 @@ def sweep(
     got = {k: np.asarray(v)[:c] for k, v in out.items()}
     if states is not None and padded != c:
         states = _map_configs(lambda a: a[:c], states)
+    if progress is not None:
+        progress(c)
+    return SweepResult(values=dict(values or {}), metrics=got, states=states)
+
+
+def _padded_rows(x: np.ndarray, lo: int, n: int, size: int) -> np.ndarray:
+    """Rows ``lo .. lo + n`` of ``x``, padded to ``size`` rows with copies of the last."""
+    rows = x[lo : lo + n]
+    return rows if n == size else np.concatenate([rows, np.repeat(rows[-1:], size - n, 0)])
+
+
+def _concat_configs(parts: list[LADState]) -> LADState:
+    """States joined along the configuration axis; the shared leaves (window, counters, the
+    same in every part) from the first."""
+    return LADState(
+        *(
+            subs[0]
+            if axis is None
+            else jax.tree_util.tree_map(lambda *a: jnp.concatenate(a), *subs)
+            for axis, *subs in zip(STATE_AXES, *parts, strict=True)
+        )
+    )
+
+
+def _sweep_in_chunks(config, params, train, test, values, mesh, keep_states, size, progress):
+    """:func:`sweep` as successive calls of ``size`` configurations (a multiple of the
+    device count), the last padded with copies of the final configuration."""
+    host = jax.tree_util.tree_map(np.asarray, params)  # slicing on the host compiles nothing
+    c = int(host.w_h.shape[0])
+    shard = NamedSharding(mesh, PartitionSpec("config"))
+    rep = NamedSharding(mesh, PartitionSpec())
+    train = jax.device_put(train, rep)
+    test = None if test is None else jax.device_put(test, rep)
+    metric_parts, state_parts = [], []
+    for lo in range(0, c, size):
+        n = min(size, c - lo)
+        part = jax.tree_util.tree_map(lambda x, lo=lo, n=n: _padded_rows(x, lo, n, size), host)
+        out, states = _sweep(
+            config, jax.device_put(part, shard), train, test, keep_states=bool(keep_states)
+        )
+        metric_parts.append({k: np.asarray(v)[:n] for k, v in out.items()})
+        if states is not None:
+            state_parts.append(states if n == size else _map_configs(lambda a, n=n: a[:n], states))
+        if progress is not None:
+            progress(n)
+    got = {k: np.concatenate([m[k] for m in metric_parts]) for k in metric_parts[0]}
+    states = _concat_configs(state_parts) if state_parts else None
     return SweepResult(values=dict(values or {}), metrics=got, states=states)
