@@ -40,13 +40,15 @@ import time
 
 
 def _command_buffers_off(argv: list[str]) -> bool:
-    """``--command-buffers off`` (the default), read before ``argparse`` runs."""
+    """``--command-buffers off`` (the default), read before ``argparse`` runs (which takes no
+    abbreviations, so that both read the same flag; the last one given counts)."""
+    off = True
     for i, a in enumerate(argv):
         if a.startswith("--command-buffers="):
-            return a.split("=", 1)[1] != "keep"
-        if a == "--command-buffers" and i + 1 < len(argv):
-            return argv[i + 1] != "keep"
-    return True
+            off = a.split("=", 1)[1] != "keep"
+        elif a == "--command-buffers" and i + 1 < len(argv):
+            off = argv[i + 1] != "keep"
+    return off
 
 
 # Set inside main() the flag was ignored on a GPU (XLA had read its flags by then), so it goes
@@ -200,7 +202,9 @@ def op_times(xplane_path: str) -> tuple[str, dict[str, list[float]]]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        allow_abbrev=False,
     )
     ap.add_argument("--configs", type=int, default=4096)
     ap.add_argument("--demos", type=int, default=1)

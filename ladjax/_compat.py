@@ -55,28 +55,3 @@ def compiler_options() -> dict[str, str]:
     except Exception:  # pragma: no cover - depends on the installed jaxlib
         return {}
     return dict(_FAST_CPU)
-
-
-def lazy_jit(fun=None, **jit_kwargs):
-    """``jax.jit(fun, **jit_kwargs, compiler_options=compiler_options())``, built on the first
-    call (a decorator, usable as ``@lazy_jit`` or ``@lazy_jit(static_argnames=...)``).
-    Called with traced arguments (inside the caller's own ``jit``/``vmap``), it traces ``fun``
-    inline. ``wrapped.jitted()`` returns the ``jax.jit`` object (to lower it or count
-    compiles)."""
-    if fun is None:
-        return functools.partial(lazy_jit, **jit_kwargs)
-
-    @functools.cache
-    def jitted():
-        return jax.jit(fun, **jit_kwargs, compiler_options=compiler_options())
-
-    @functools.wraps(fun)
-    def call(*args, **kwargs):
-        if any(is_tracer(x) for x in jax.tree_util.tree_leaves((args, kwargs))):
-            # Inside a caller's jit/vmap: trace inline. XLA takes compile options only at the
-            # top level, and the caller's program is compiled as a whole anyway.
-            return fun(*args, **kwargs)
-        return jitted()(*args, **kwargs)
-
-    call.jitted = jitted
-    return call

@@ -1,11 +1,13 @@
-"""The learners' functions, compiled when called eagerly, behind their boundary checks.
+"""Functions that compile themselves when called eagerly, and are inlined under a trace.
 
 Called unjitted, a learner's update would trace and compile its loops and branches anew on
 every call: about a second a call, with memory that grows with every call (each call's
-branches are new functions to JAX's caches). So the functions a learner hands out run a
-``jax.jit`` of themselves when called outside any trace (once per input shape, with ladjax's
-compile options). Inside a caller's own ``jit``, ``vmap``, ``scan`` or ``grad`` they are the
-plain function, so the caller's program is the same as without this wrapper.
+branches are new functions to JAX's caches). So the functions a learner hands out, and
+ladjax's own entry points, are :class:`LazyJit` objects: called outside any trace they run
+a ``jax.jit`` of themselves (built on the first call, so importing ladjax starts no JAX
+backend; once per input shape; with ladjax's compile options). Inside a caller's own
+``jit``, ``vmap``, ``scan`` or ``grad`` they are the plain function, so the caller's program
+is the same as without them. They pickle as what they wrap.
 """
 
 from __future__ import annotations
@@ -15,49 +17,78 @@ import inspect
 from collections.abc import Callable
 
 import jax
+import numpy as np
 
 from ladjax._compat import compiler_options, under_trace
 
 
-def jit_checked(
-    fn: Callable,
-    check: Callable | None = None,
-    *,
-    doc: Callable | None = None,
-    static_argnums: tuple[int, ...] = (),
-):
-    """``fn``, compiled where it is called eagerly, with ``check`` run first.
-
-    ``check(*args, **kwargs) -> (args, kwargs)`` runs the boundary checks before ``jax.jit``
-    sees the arguments, so that their errors name the field, shape and units (``jax.jit``
-    would otherwise reject a non-array first, with a message about abstract values), and hands
-    back the checked arguments as arrays. Under a caller's trace ``check`` is skipped: ``fn``
-    runs the same checks on the tracers, and the caller's program stays as it was.
+class LazyJit:
+    """``fn`` under ``jax.jit`` where called eagerly, ``fn`` itself under a trace.
 
     Args:
-        fn: a pure function of arrays and pytrees (config already bound, or static leading
-            arguments named by ``static_argnums``).
-        check: the boundary checks; ``None``: none.
-        doc: the function whose name and docstring the result carries (default ``fn``).
-        static_argnums: ``fn``'s hashable static arguments, as for ``jax.jit``.
-
-    Returns:
-        the wrapped function; its ``jitted`` attribute is the ``jax.jit`` object it runs
-        eagerly.
+        fn: a pure function of arrays and pytrees (a config bound with ``functools.partial``).
+        check: optional ``check(*args, **kwargs) -> (args, kwargs)``, run before an eager call
+            reaches ``jax.jit``. It looks at shapes and dtypes on the host and raises the
+            boundary errors that name the field, shape and units (``jax.jit`` would otherwise
+            reject a non-array first, with a message about abstract values), and it may give
+            scalars a fixed dtype so that ``1``, ``np.int32(1)`` and ``jnp.asarray(1)`` share
+            one program. Under a trace it is skipped: ``fn`` checks its own arguments.
+        doc: the function whose name and docstring this carries (default ``fn``).
+        **jit_kwargs: passed to ``jax.jit`` (``static_argnames=...``).
     """
-    jitted = jax.jit(fn, static_argnums=static_argnums, compiler_options=compiler_options())
 
-    def call(*args, **kwargs):
+    def __init__(self, fn: Callable, check: Callable | None = None, doc=None, **jit_kwargs):
+        self._fn, self._check, self._doc, self._jit_kwargs = fn, check, doc, jit_kwargs
+        self._jitted = None
+        functools.update_wrapper(
+            self, doc if doc is not None else fn, assigned=("__name__", "__doc__"), updated=()
+        )
+        try:  # the call's own arguments (fn with its config bound), not those of ``doc``
+            self.__signature__ = inspect.signature(fn)
+        except (TypeError, ValueError):  # pragma: no cover - a callable without a signature
+            pass
+
+    def jitted(self):
+        """The ``jax.jit`` object an eager call runs (to lower it, or count its compiles)."""
+        if self._jitted is None:
+            self._jitted = jax.jit(
+                self._fn, **self._jit_kwargs, compiler_options=compiler_options()
+            )
+        return self._jitted
+
+    def __call__(self, *args, **kwargs):
         if under_trace((args, kwargs)):
-            return fn(*args, **kwargs)  # fn checks its own arguments; the caller's program
-        if check is not None:
-            args, kwargs = check(*args, **kwargs)
-        return jitted(*args, **kwargs)
+            return self._fn(*args, **kwargs)
+        if self._check is not None:
+            args, kwargs = self._check(*args, **kwargs)
+        return self.jitted()(*args, **kwargs)
 
-    functools.update_wrapper(call, doc if doc is not None else fn)
-    try:  # the call's own arguments (fn with its config bound), not those of ``doc``
-        call.__signature__ = inspect.signature(fn)
-    except (TypeError, ValueError):  # pragma: no cover - a callable without a signature
-        pass
-    call.jitted = jitted
-    return call
+    def __reduce__(self):
+        return (_rebuild, (self._fn, self._check, self._doc, self._jit_kwargs))
+
+    def __repr__(self) -> str:
+        return f"<ladjax LazyJit of {getattr(self, '__name__', self._fn)!r}>"
+
+
+def fixed_scalar(value, dtype):
+    """``value`` (``None``, a Python or numpy scalar, a JAX scalar) as a ``dtype`` scalar that
+    is not weakly typed, for checks: one compiled program whatever the caller passes."""
+    if value is None:
+        return None
+    if isinstance(value, jax.Array) and value.dtype == dtype and not value.weak_type:
+        return value
+    # Converted on the host (an eager convert would compile a program of its own) and put on
+    # the device like the other arguments: jit keys a host value and a device one apart.
+    return jax.device_put(np.asarray(value, dtype))
+
+
+def _rebuild(fn, check, doc, jit_kwargs) -> LazyJit:
+    return LazyJit(fn, check, doc, **jit_kwargs)
+
+
+def lazy_jit(fun=None, **jit_kwargs):
+    """A decorator: ``LazyJit(fun, **jit_kwargs)`` (``@lazy_jit`` or
+    ``@lazy_jit(static_argnames=...)``)."""
+    if fun is None:
+        return functools.partial(lazy_jit, **jit_kwargs)
+    return LazyJit(fun, **jit_kwargs)

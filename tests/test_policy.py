@@ -469,19 +469,22 @@ def test_sweep_in_chunks_equals_one_call_and_compiles_once():
     cfg, params, trains, test, ref = _one_device_sweep()
     done = []
     before = compile_count(sweeps._sweep.jitted())
-    # 64 configurations as 24 + 24 + 16, the last padded to 24: one program for all three
-    res = policy.sweep(cfg, params, trains, test, keep_states=True, chunk=24, progress=done.append)
+    # 64 configurations in calls of at most 24: three of 22 (the last padded), one program
+    res = policy.sweep(
+        cfg, params, trains, test, keep_states=True, chunk=np.int64(24), progress=done.append
+    )
     assert compile_count(sweeps._sweep.jitted()) == before + 1
-    assert done == [24, 24, 16]
+    assert done == [22, 22, 20]
     for k in ref.metrics:
         assert res.metrics[k].shape == ref.metrics[k].shape
         np.testing.assert_allclose(res.metrics[k], ref.metrics[k], rtol=1e-9, err_msg=k)
     assert res.states.when.active.shape == (N_SWEEP, cfg.k_max)
-    for i in (0, 23, 24, 47, 48, N_SWEEP - 1):  # both sides of each chunk boundary
+    for i in (0, 21, 22, 43, 44, N_SWEEP - 1):  # both sides of each call's boundary
         for a, b in zip(jax.tree.leaves(res.state(i)), jax.tree.leaves(ref.state(i)), strict=True):
             np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-9, atol=1e-12)
-    with pytest.raises(ValueError, match="chunk: expected a positive number"):
-        policy.sweep(cfg, params, trains, test, chunk=0)
+    for bad in (0, 2.5, True):
+        with pytest.raises(ValueError, match="chunk: expected a positive number"):
+            policy.sweep(cfg, params, trains, test, chunk=bad)
 
 
 def test_sweep_sharded_over_four_host_devices_equals_unsharded(tmp_path):

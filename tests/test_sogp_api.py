@@ -1,6 +1,9 @@
 """API contract: one compile per shape, vmap over states, clear errors, non-finite samples."""
 
 import inspect
+import pickle
+import subprocess
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -42,15 +45,34 @@ def test_a_python_loop_of_unjitted_calls_compiles_once(make):
     state = gp.init(gp.params(dtype=jnp.float32))
     state, _ = gp.update(state, *_xy(0), **({"step": 0} if make is sogp.oiesgp_regressor else {}))
     gp.predict(state, _xy(1)[0])
+    steps = (1, np.int32(2), jnp.asarray(3))  # one program whatever the step's type
     with backend_compiles() as compiles:
         for j in range(CAP + 3):  # through growth, full capacity and deletions
-            kw = {"step": j + 1} if make is sogp.oiesgp_regressor else {}
+            kw = {"step": steps[j % 3]} if make is sogp.oiesgp_regressor else {}
             state, _ = gp.update(state, *_xy(10 + j), **kw)
             gp.predict(state, _xy(50 + j)[0])
     assert compiles == []
     assert int(state.gp.size if hasattr(state, "gp") else state.size) == CAP
     # help() shows the call's own arguments, not those of the function with its config
     assert list(inspect.signature(gp.update).parameters)[:3] == ["state", "x", "y"]
+
+
+def test_learners_pickle_and_importing_them_starts_no_backend():
+    # jax.distributed.initialize() and XLA_FLAGS must still work after `import ladjax`
+    code = (
+        "import ladjax, ladjax.sogp, ladjax.mixture, ladjax.policy\n"
+        "from jax._src import xla_bridge\n"
+        "print(bool(xla_bridge._backends))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+    x, y = _xy(0)
+    for gp in (sogp.regressor(CAP, TAU, D), sogp.oiesgp_regressor(CAP, TAU, D)):
+        state = gp.init(gp.params(dtype=jnp.float32))
+        want, _ = gp.update(state, x, y)
+        got, _ = pickle.loads(pickle.dumps(gp)).update(state, x, y)
+        for a, b in zip(jax.tree.leaves(want), jax.tree.leaves(got), strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
 def test_hot_path_has_no_python_control_flow_on_values():

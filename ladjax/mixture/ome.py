@@ -45,14 +45,14 @@ from jaxtyping import Array, Bool, Float, Int
 
 from ladjax._branch import cond_or_keep
 from ladjax._compat import is_tracer
-from ladjax._jit import jit_checked
+from ladjax._jit import LazyJit, fixed_scalar
 from ladjax.kernels import amplitude
 from ladjax.mixture.stacked import Stacked
 from ladjax.sogp.config import SOGPConfig
 from ladjax.sogp.learner import SparseOnlineGP
 from ladjax.sogp.oiesgp import OIESGP
 from ladjax.sogp.state import Prediction, SOGPState, UpdateInfo
-from ladjax.sogp.update import check_target, check_window
+from ladjax.sogp.update import check_target, check_window, validate_target, validate_window
 
 Combine = Literal["wta", "precision"]
 
@@ -597,6 +597,24 @@ def _bv_sums(expert: _Expert, state: MixtureState) -> Float[Array, " K"]:
     return jnp.where(state.active, s, 0.0)
 
 
+def _scalars(kw: dict) -> dict:
+    """Keyword scalars with fixed dtypes, so that an eager call's program does not depend on
+    whether they came as Python, numpy or JAX values."""
+    out = dict(kw)
+    for name, dtype in (("step", np.int32), ("bound", np.int32), ("learn", np.bool_)):
+        if out.get(name) is not None:
+            out[name] = fixed_scalar(out[name], dtype)
+    return out
+
+
+def _check_x(cfg: SOGPConfig, state: MixtureState, x, **kw):
+    return (state, validate_window(cfg, x)), _scalars(kw)
+
+
+def _check_xy(cfg: SOGPConfig, state: MixtureState, x, y, **kw):
+    return (state, validate_window(cfg, x), validate_target(cfg, y)), _scalars(kw)
+
+
 def mixture(
     learner,
     k_max: int = 50,
@@ -631,26 +649,20 @@ def mixture(
         pack_experts = default_pack_experts()
     config = MixtureConfig(k_max, combine, route_copy, pack_experts)
     expert = _adapt(learner)
-    cfg = expert.config
-
-    def check_x(state, x, **kw):
-        return (state, check_window(cfg, x, state.bv_sum.dtype)), kw
-
-    def check_xy(state, x, y, **kw):
-        dtype = state.bv_sum.dtype
-        return (state, check_window(cfg, x, dtype), check_target(cfg, y, dtype)), kw
+    check_x = functools.partial(_check_x, expert.config)
+    check_xy = functools.partial(_check_xy, expert.config)
 
     return OnlineMixture(
         config=config,
         expert=learner,
         init=functools.partial(init, config, expert),
-        update=jit_checked(functools.partial(update, config, expert), check_xy, doc=update),
-        predict=jit_checked(functools.partial(predict, config, expert), check_x, doc=predict),
-        route=jit_checked(functools.partial(route, config, expert), check_x, doc=route),
-        kernel_rows=jit_checked(
+        update=LazyJit(functools.partial(update, config, expert), check_xy, doc=update),
+        predict=LazyJit(functools.partial(predict, config, expert), check_x, doc=predict),
+        route=LazyJit(functools.partial(route, config, expert), check_x, doc=route),
+        kernel_rows=LazyJit(
             functools.partial(kernel_rows, config, expert), check_x, doc=kernel_rows
         ),
         params=learner.params,
-        bv_sums=jit_checked(functools.partial(_bv_sums, expert), doc=_bv_sums),
-        sync_routing=jit_checked(functools.partial(sync_routing, config, expert), doc=sync_routing),
+        bv_sums=LazyJit(functools.partial(_bv_sums, expert), doc=_bv_sums),
+        sync_routing=LazyJit(functools.partial(sync_routing, config, expert), doc=sync_routing),
     )

@@ -24,7 +24,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ladjax._branch import cond_or_keep
-from ladjax._compat import is_tracer, lazy_jit
+from ladjax._compat import is_tracer
+from ladjax._jit import lazy_jit
 from ladjax.data.demonstration import Demonstration
 from ladjax.data.window import window_init
 from ladjax.policy.config import LADConfig

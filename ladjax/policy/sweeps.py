@@ -29,6 +29,7 @@ import dataclasses
 import functools
 import itertools
 import json
+import operator
 import os
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import NamedTuple
@@ -38,7 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from ladjax._compat import lazy_jit
+from ladjax._jit import lazy_jit
 from ladjax.data.demonstration import Demonstration
 from ladjax.policy import metrics
 from ladjax.policy.config import LADConfig, LADParams, check_traced
@@ -362,13 +363,15 @@ def sweep(
             like the sweep: at ``K_max = 10`` in float32, 1.5 MB a configuration (2.3 MB
             with a CPU's routing copy), so leave this off for sweeps of many thousands of
             configurations unless they fit.
-        chunk: at most this many configurations a call (rounded up to a multiple of the
-            device count); a larger sweep runs as successive calls of this size, the last
-            padded to it, so that all of them share one compile. The results are those of
-            one call. Use it for sweeps whose models do not fit the devices at once (1.5 MB
-            a configuration at ``K_max = 10``), or to run at a device's best size: one H100
-            ran 16,384 configurations a call 5% faster than 32,768 (README, GPU).
-            ``None``: every configuration in one call.
+        chunk: at most this many configurations a call; a larger sweep runs as the fewest
+            successive calls this allows, all of one size (rounded up to a multiple of the
+            device count, the last call padded), so that they share one compile. The
+            results are those of one call. Use it for sweeps whose models do not fit the
+            devices at once (1.5 MB a configuration at ``K_max = 10``), or to run at a
+            device's best size: one H100 ran 16,384 configurations a call 5% faster than
+            32,768 (README, GPU). With ``keep_states`` every call's models stay on the
+            devices, so chunks then save no memory. ``None``: every configuration in one
+            call.
         progress: called with the number of configurations finished after each call (for
             example ``tqdm(total=C).update``).
 
@@ -383,24 +386,25 @@ def sweep(
             f"params: expected a leading configuration axis (C,) on every leaf, e.g. from "
             f"ladjax.policy.grid; w_h has shape {np.shape(params.w_h)}"
         )
-    if chunk is not None and (isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1):
-        raise ValueError(f"chunk: expected a positive number of configurations, got {chunk!r}")
+    if chunk is not None:
+        given = chunk
+        try:
+            chunk = None if isinstance(chunk, bool) else operator.index(chunk)
+        except TypeError:
+            chunk = None
+        if chunk is None or chunk < 1:
+            raise ValueError(f"chunk: expected a positive number of configurations, got {given!r}")
     # the metadata is static and unread: left on, every recording would be its own compile
     train = dataclasses.replace(_as_batch(train), metadata=())
     test = None if test is None else dataclasses.replace(_as_batch(test), metadata=())
     mesh = _mesh(devices)
     n_dev = mesh.devices.size
     if chunk is not None and c > chunk:
+        calls = -(-c // chunk)  # as few calls as chunk allows, of equal size
+        per_call = -(-c // calls)
+        size = -(-per_call // n_dev) * n_dev
         return _sweep_in_chunks(
-            config,
-            params,
-            train,
-            test,
-            values,
-            mesh,
-            keep_states,
-            -(-chunk // n_dev) * n_dev,
-            progress,
+            config, params, train, test, values, mesh, keep_states, size, progress
         )
     padded = -(-c // n_dev) * n_dev
     if padded != c:  # repeat the last configuration; its rows are dropped below
@@ -449,18 +453,25 @@ def _sweep_in_chunks(config, params, train, test, values, mesh, keep_states, siz
     rep = NamedSharding(mesh, PartitionSpec())
     train = jax.device_put(train, rep)
     test = None if test is None else jax.device_put(test, rep)
-    metric_parts, state_parts = [], []
+    metric_parts, state_parts, pending = [], [], None
+
+    def collect(out, n):  # waits for that call; the next one is already queued
+        metric_parts.append({k: np.asarray(v)[:n] for k, v in out.items()})
+        if progress is not None:
+            progress(n)
+
     for lo in range(0, c, size):
         n = min(size, c - lo)
         part = jax.tree_util.tree_map(lambda x, lo=lo, n=n: _padded_rows(x, lo, n, size), host)
         out, states = _sweep(
             config, jax.device_put(part, shard), train, test, keep_states=bool(keep_states)
         )
-        metric_parts.append({k: np.asarray(v)[:n] for k, v in out.items()})
         if states is not None:
             state_parts.append(states if n == size else _map_configs(lambda a, n=n: a[:n], states))
-        if progress is not None:
-            progress(n)
+        if pending is not None:
+            collect(*pending)
+        pending = (out, n)
+    collect(*pending)
     got = {k: np.concatenate([m[k] for m in metric_parts]) for k in metric_parts[0]}
     states = _concat_configs(state_parts) if state_parts else None
     return SweepResult(values=dict(values or {}), metrics=got, states=states)

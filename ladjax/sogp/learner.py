@@ -14,12 +14,12 @@ import functools
 from collections.abc import Callable
 from typing import NamedTuple
 
-from ladjax._jit import jit_checked
+from ladjax._jit import LazyJit
 from ladjax.sogp import predict as _predict
 from ladjax.sogp import state as _state
 from ladjax.sogp import update as _update
 from ladjax.sogp.config import DeletionScore, KernelName, SOGPConfig, SOGPParams, make_params
-from ladjax.sogp.update import check_target, check_window
+from ladjax.sogp.update import validate_target, validate_window
 
 
 class SparseOnlineGP(NamedTuple):
@@ -38,24 +38,28 @@ class SparseOnlineGP(NamedTuple):
     params: Callable
 
 
+def _check_update(config: SOGPConfig, state, x, y, **kw):
+    return (state, validate_window(config, x), validate_target(config, y)), kw
+
+
+def _check_predict(config: SOGPConfig, state, x, **kw):
+    return (state, validate_window(config, x)), kw
+
+
 def from_config(config: SOGPConfig) -> SparseOnlineGP:
     """The learner for a given static configuration."""
-
-    def check_update(state, x, y, **kw):
-        dtype = state.mean.dtype
-        return (state, check_window(config, x, dtype), check_target(config, y, dtype)), kw
-
-    def check_predict(state, x, **kw):
-        return (state, check_window(config, x, state.mean.dtype)), kw
-
     return SparseOnlineGP(
         config=config,
         init=functools.partial(_state.init, config),
-        update=jit_checked(
-            functools.partial(_update.update, config), check_update, doc=_update.update
+        update=LazyJit(
+            functools.partial(_update.update, config),
+            functools.partial(_check_update, config),
+            doc=_update.update,
         ),
-        predict=jit_checked(
-            functools.partial(_predict.predict, config), check_predict, doc=_predict.predict
+        predict=LazyJit(
+            functools.partial(_predict.predict, config),
+            functools.partial(_check_predict, config),
+            doc=_predict.predict,
         ),
         params=functools.partial(make_params, config),
     )

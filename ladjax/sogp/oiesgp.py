@@ -20,6 +20,7 @@ rebuild stay real branches (a batched ``lax.cond`` would run them on every step)
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -30,7 +31,7 @@ import numpy as np
 from jaxtyping import Array, Bool, Float
 
 from ladjax._branch import cond_or_keep
-from ladjax._jit import jit_checked
+from ladjax._jit import LazyJit, fixed_scalar
 from ladjax.sogp import predict as _predict
 from ladjax.sogp import state as _state
 from ladjax.sogp.config import DeletionScore, KernelName, SOGPConfig, SOGPParams, make_params
@@ -38,7 +39,7 @@ from ladjax.sogp.objective import log_predictive, log_predictive_and_kernel
 from ladjax.sogp.rebuild import rebuild
 from ladjax.sogp.sngd import SNGD, SNGDState
 from ladjax.sogp.state import SOGPState, UpdateInfo
-from ladjax.sogp.update import check_target, check_window
+from ladjax.sogp.update import check_target, check_window, validate_target, validate_window
 from ladjax.sogp.update import update as gp_update
 
 
@@ -123,8 +124,8 @@ class OIESGP:
     def update(self, state: OIESGPState, x, y, *, step=None) -> tuple[OIESGPState, OIESGPInfo]:
         """One sample: gradient, GP update, SNGD accumulate/step, rebuild when it stepped.
 
-        Jitted (once per model and input shape; see :mod:`ladjax.sogp.learner` for why), and
-        inlined inside your own ``jit``, ``vmap`` or ``scan``.
+        Compiled when called eagerly (once per model object and input shape; see
+        :mod:`ladjax._jit`); inlined inside your own ``jit``, ``vmap`` or ``scan``.
 
         Args:
             state: current state.
@@ -133,7 +134,7 @@ class OIESGP:
             step: optional *unbatched* int scalar, the number of samples every configuration
                 has seen before this one; drives the SNGD and re-factorisation schedules.
         """
-        return _update(self, state, x, y, step)
+        return self._programs.update(state, x, y, step)
 
     def _update(self, state: OIESGPState, x, y, step) -> tuple[OIESGPState, OIESGPInfo]:
         cfg = self.config
@@ -181,6 +182,23 @@ class OIESGP:
         )
         return OIESGPState(gp=gp, opt=opt), info
 
+    @functools.cached_property
+    def _programs(self) -> _Programs:
+        """This model's eagerly compiled ``update`` and ``predict`` (built on first use; see
+        :mod:`ladjax._jit`), one set per model object."""
+        return _Programs(
+            update=LazyJit(self._update, functools.partial(_check_update, self.config)),
+            predict=LazyJit(
+                functools.partial(_predict_gp, self.config),
+                functools.partial(_check_predict, self.config),
+            ),
+        )
+
+    def __getstate__(self):
+        state = dict(self.__dict__)
+        state.pop("_programs", None)  # rebuilt on first use
+        return state
+
     def rebuild_due(self, step) -> Bool[Array, ""]:
         """Whether the shared schedule lets an SNGD step (and so a rebuild) happen after the
         sample that ``step`` samples preceded: the predicate ``update(..., step=)`` branches
@@ -190,8 +208,8 @@ class OIESGP:
     def predict(self, state: OIESGPState, x, *, k=None):
         """Posterior at window ``x`` with the model's (averaged) hyper-parameters; ``k``:
         optional kernel vector of ``x`` computed beforehand (see ``ladjax.sogp.predict``).
-        Jitted, like :meth:`update`."""
-        return _predict_gp(self.config, state.gp, x, k)
+        Compiled when called eagerly, like :meth:`update`."""
+        return self._programs.predict(state.gp, x, k)
 
     def lengthscales(self, state: OIESGPState):
         """Current length-scales per input dimension (the paper's Fig. 6), in input units."""
@@ -199,23 +217,22 @@ class OIESGP:
 
 
 # The model is hashable (a frozen dataclass of static settings): equal models share programs.
-def _check_update(model: OIESGP, state: OIESGPState, x, y, step):
-    dtype = state.gp.mean.dtype
-    x, y = check_window(model.config, x, dtype), check_target(model.config, y, dtype)
-    return (model, state, x, y, step), {}
+class _Programs(NamedTuple):
+    update: LazyJit
+    predict: LazyJit
+
+
+def _check_update(config: SOGPConfig, state: OIESGPState, x, y, step):
+    x, y = validate_window(config, x), validate_target(config, y)
+    return (state, x, y, fixed_scalar(step, np.int32)), {}
+
+
+def _predict_gp(config: SOGPConfig, gp: SOGPState, x, k):
+    return _predict.predict(config, gp, x, k=k)
 
 
 def _check_predict(config: SOGPConfig, gp: SOGPState, x, k):
-    return (config, gp, check_window(config, x, gp.mean.dtype), k), {}
-
-
-# The model is hashable (a frozen dataclass of static settings): equal models share programs.
-_update = jit_checked(OIESGP._update, _check_update, static_argnums=(0,))
-_predict_gp = jit_checked(
-    lambda config, gp, x, k: _predict.predict(config, gp, x, k=k),
-    _check_predict,
-    static_argnums=(0,),
-)
+    return (gp, validate_window(config, x), k), {}
 
 
 def _mask(config: SOGPConfig) -> tuple[bool, ...]:

@@ -32,20 +32,26 @@ from ladjax.sogp.likelihoods import gaussian_coefficients, probit_coefficients
 from ladjax.sogp.state import SOGPState, UpdateInfo, active_mask
 
 
-def check_window(config: SOGPConfig, x, dtype, name: str = "x") -> Float[Array, "tau d"]:
-    """Static check of one input window ``(tau, dim)``; cast to the state's dtype."""
-    x = check_array(
+def validate_window(config: SOGPConfig, x, name: str = "x"):
+    """Check one input window ``(tau, dim)`` (shape and dtype only) and return it as an array
+    (a host value as a device array, a JAX array as it is)."""
+    return check_array(
         name,
         x,
         (config.tau, config.dim),
         units=f"(one window: tau={config.tau} samples x dim={config.dim} features)",
         leading=(),
     )
-    return x.astype(dtype)
 
 
-def check_target(config: SOGPConfig, y, dtype) -> Float[Array, " p"]:
-    """Static check of one target: ``(p,)`` or scalar for a regressor, scalar/(1,) label."""
+def check_window(config: SOGPConfig, x, dtype, name: str = "x") -> Float[Array, "tau d"]:
+    """Static check of one input window ``(tau, dim)``; cast to the state's dtype."""
+    return validate_window(config, x, name).astype(dtype)
+
+
+def validate_target(config: SOGPConfig, y):
+    """Check one target (shape and dtype only): ``(p,)`` or scalar for a regressor, a scalar
+    or ``(1,)`` label; returned as an array, not yet reshaped or cast."""
     p = config.n_outputs
     what = (
         "(regression target)" if config.likelihood == "gaussian" else "(class label, > 0 positive)"
@@ -55,7 +61,13 @@ def check_target(config: SOGPConfig, y, dtype) -> Float[Array, " p"]:
     if arr.shape not in ((p,),) + (((),) if p == 1 else ()):
         shape = f"({p},)" + (" or ()" if p == 1 else "")
         raise ValueError(f"y: expected shape {shape} {what}, got {arr.shape}")
-    arr = jnp.reshape(arr, (p,)).astype(dtype)
+    return arr
+
+
+def check_target(config: SOGPConfig, y, dtype) -> Float[Array, " p"]:
+    """Static check of one target: ``(p,)`` or scalar for a regressor, scalar/(1,) label."""
+    p = config.n_outputs
+    arr = jnp.reshape(validate_target(config, y), (p,)).astype(dtype)
     if config.likelihood == "probit":
         # a non-finite label stays NaN, so the update skips it (NaN > 0 would read as -1)
         arr = jnp.where(jnp.isfinite(arr), jnp.where(arr > 0, 1.0, -1.0), jnp.nan).astype(dtype)
