@@ -13,7 +13,9 @@ is the same as without them. They pickle as what they wrap.
 from __future__ import annotations
 
 import functools
+import importlib
 import inspect
+import threading
 from collections.abc import Callable
 
 import jax
@@ -40,8 +42,12 @@ class LazyJit:
     def __init__(self, fn: Callable, check: Callable | None = None, doc=None, **jit_kwargs):
         self._fn, self._check, self._doc, self._jit_kwargs = fn, check, doc, jit_kwargs
         self._jitted = None
+        self._lock = threading.Lock()
         functools.update_wrapper(
-            self, doc if doc is not None else fn, assigned=("__name__", "__doc__"), updated=()
+            self,
+            doc if doc is not None else fn,
+            assigned=("__module__", "__name__", "__qualname__", "__doc__"),
+            updated=(),
         )
         try:  # the call's own arguments (fn with its config bound), not those of ``doc``
             self.__signature__ = inspect.signature(fn)
@@ -51,9 +57,11 @@ class LazyJit:
     def jitted(self):
         """The ``jax.jit`` object an eager call runs (to lower it, or count its compiles)."""
         if self._jitted is None:
-            self._jitted = jax.jit(
-                self._fn, **self._jit_kwargs, compiler_options=compiler_options()
-            )
+            with self._lock:  # threads making the first call at once build one jit
+                if self._jitted is None:
+                    self._jitted = jax.jit(
+                        self._fn, **self._jit_kwargs, compiler_options=compiler_options()
+                    )
         return self._jitted
 
     def __call__(self, *args, **kwargs):
@@ -64,22 +72,47 @@ class LazyJit:
         return self.jitted()(*args, **kwargs)
 
     def __reduce__(self):
+        # a module's own entry point (``@lazy_jit``) pickles by name, like a function
+        module, name = getattr(self, "__module__", None), getattr(self, "__qualname__", "")
+        if module and "<" not in name and _lookup(module, name) is self:
+            return (_lookup, (module, name))
         return (_rebuild, (self._fn, self._check, self._doc, self._jit_kwargs))
 
     def __repr__(self) -> str:
         return f"<ladjax LazyJit of {getattr(self, '__name__', self._fn)!r}>"
 
 
-def fixed_scalar(value, dtype):
+def fixed_scalar(value, dtype, name: str = "value"):
     """``value`` (``None``, a Python or numpy scalar, a JAX scalar) as a ``dtype`` scalar that
-    is not weakly typed, for checks: one compiled program whatever the caller passes."""
+    is not weakly typed, for checks: one compiled program whatever the caller passes.
+
+    Raises:
+        ValueError: an integer that ``dtype`` cannot hold (naming the argument).
+    """
     if value is None:
         return None
-    if isinstance(value, jax.Array) and value.dtype == dtype and not value.weak_type:
-        return value
-    # Converted on the host (an eager convert would compile a program of its own) and put on
-    # the device like the other arguments: jit keys a host value and a device one apart.
-    return jax.device_put(np.asarray(value, dtype))
+    if isinstance(value, jax.Array):
+        if value.dtype == dtype and not value.weak_type:
+            return value
+        # on the device (no host round trip); the convert compiles once per dtype
+        return jax.lax.convert_element_type(value, dtype)
+    arr = np.asarray(value)
+    if np.issubdtype(dtype, np.integer) and arr.dtype.kind in "iu":
+        info = np.iinfo(dtype)
+        if not info.min <= int(arr) <= info.max:
+            raise ValueError(f"{name}: {int(arr)} does not fit {np.dtype(dtype).name}")
+    # put on the device like the other arguments: jit keys a host value and a device one apart
+    return jax.device_put(arr.astype(dtype))
+
+
+def _lookup(module: str, qualname: str):
+    try:
+        obj = importlib.import_module(module)
+        for part in qualname.split("."):
+            obj = getattr(obj, part)
+    except (ImportError, AttributeError):
+        return None
+    return obj
 
 
 def _rebuild(fn, check, doc, jit_kwargs) -> LazyJit:

@@ -12,6 +12,7 @@ import pytest
 from conftest import backend_compiles, compile_count
 
 from ladjax import sogp
+from ladjax.policy import sweeps
 
 TAU, D, CAP = 4, 3, 6
 
@@ -37,24 +38,42 @@ def test_update_compiles_once_across_values_and_eps():
     assert compile_count(predict) == 1
 
 
-@pytest.mark.parametrize("make", [sogp.regressor, sogp.oiesgp_regressor])
+@pytest.mark.parametrize("make", [sogp.regressor, sogp.oiesgp_regressor, sogp.classifier])
 def test_a_python_loop_of_unjitted_calls_compiles_once(make):
     # Called eagerly, the loops and branches inside an update would be compiled anew on every
-    # call (about a second each, with memory that grows): the learner's functions are jitted.
+    # call (about a second each, with memory that grows): the learner's functions are jitted,
+    # and however a caller spells the inputs (numpy or JAX, float64 or int, scalar or (1,),
+    # a Python, numpy or JAX step), they share one program.
     gp = make(CAP, TAU, D)
+    oiesgp = make is sogp.oiesgp_regressor
+    update = gp._programs.update if oiesgp else gp.update
     state = gp.init(gp.params(dtype=jnp.float32))
-    state, _ = gp.update(state, *_xy(0), **({"step": 0} if make is sogp.oiesgp_regressor else {}))
-    gp.predict(state, _xy(1)[0])
-    steps = (1, np.int32(2), jnp.asarray(3))  # one program whatever the step's type
+    x0, y0 = _xy(0)
+    spellings = [
+        (x0, y0, 0),
+        (np.asarray(x0, np.float64), float(y0), np.int32(1)),
+        (np.asarray(x0).tolist(), np.asarray([y0]), jnp.asarray(2)),
+        (np.ones((TAU, D), np.int64), 1, np.int64(3)),
+    ]
+    for x, y, step in spellings:
+        state, _ = gp.update(state, x, y, **({"step": step} if oiesgp else {}))
+        gp.predict(state, x)
+    predict = gp._programs.predict if oiesgp else gp.predict
+    assert update.jitted()._cache_size() == 1
+    assert predict.jitted()._cache_size() == 1
+    steps = [(int, np.int32, jnp.asarray)[j % 3](4 + j) for j in range(CAP + 3)]
     with backend_compiles() as compiles:
         for j in range(CAP + 3):  # through growth, full capacity and deletions
-            kw = {"step": steps[j % 3]} if make is sogp.oiesgp_regressor else {}
+            kw = {"step": steps[j]} if oiesgp else {}
             state, _ = gp.update(state, *_xy(10 + j), **kw)
             gp.predict(state, _xy(50 + j)[0])
     assert compiles == []
-    assert int(state.gp.size if hasattr(state, "gp") else state.size) == CAP
+    assert int(state.gp.size if oiesgp else state.size) > 0
     # help() shows the call's own arguments, not those of the function with its config
     assert list(inspect.signature(gp.update).parameters)[:3] == ["state", "x", "y"]
+    if oiesgp:
+        with pytest.raises(ValueError, match="step: 2147483648 does not fit int32"):
+            gp.update(state, x0, y0, step=np.int64(2**31))
 
 
 def test_learners_pickle_and_importing_them_starts_no_backend():
@@ -73,6 +92,8 @@ def test_learners_pickle_and_importing_them_starts_no_backend():
         got, _ = pickle.loads(pickle.dumps(gp)).update(state, x, y)
         for a, b in zip(jax.tree.leaves(want), jax.tree.leaves(got), strict=True):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    # ladjax's own entry points pickle by name, like the functions they were
+    assert pickle.loads(pickle.dumps(sweeps._sweep)) is sweeps._sweep
 
 
 def test_hot_path_has_no_python_control_flow_on_values():

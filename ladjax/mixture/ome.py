@@ -603,16 +603,18 @@ def _scalars(kw: dict) -> dict:
     out = dict(kw)
     for name, dtype in (("step", np.int32), ("bound", np.int32), ("learn", np.bool_)):
         if out.get(name) is not None:
-            out[name] = fixed_scalar(out[name], dtype)
+            out[name] = fixed_scalar(out[name], dtype, name)
     return out
 
 
 def _check_x(cfg: SOGPConfig, state: MixtureState, x, **kw):
-    return (state, validate_window(cfg, x)), _scalars(kw)
+    return (state, validate_window(cfg, x, dtype=state.bv_sum.dtype)), _scalars(kw)
 
 
 def _check_xy(cfg: SOGPConfig, state: MixtureState, x, y, **kw):
-    return (state, validate_window(cfg, x), validate_target(cfg, y)), _scalars(kw)
+    dtype = state.bv_sum.dtype
+    x, y = validate_window(cfg, x, dtype=dtype), validate_target(cfg, y, dtype=dtype)
+    return (state, x, y), _scalars(kw)
 
 
 def mixture(

@@ -363,15 +363,15 @@ def sweep(
             like the sweep: at ``K_max = 10`` in float32, 1.5 MB a configuration (2.3 MB
             with a CPU's routing copy), so leave this off for sweeps of many thousands of
             configurations unless they fit.
-        chunk: at most this many configurations a call; a larger sweep runs as the fewest
-            successive calls this allows, all of one size (rounded up to a multiple of the
-            device count, the last call padded), so that they share one compile. The
-            results are those of one call. Use it for sweeps whose models do not fit the
-            devices at once (1.5 MB a configuration at ``K_max = 10``), or to run at a
-            device's best size: one H100 ran 16,384 configurations a call 5% faster than
-            32,768 (README, GPU). With ``keep_states`` every call's models stay on the
-            devices, so chunks then save no memory. ``None``: every configuration in one
-            call.
+        chunk: at most this many configurations a call (but at least one a device); a
+            larger sweep runs as the fewest successive calls this allows, all of one size
+            (rounded up to a multiple of the device count, the last call padded), so that
+            they share one compile. The results are those of one call. Use it for sweeps
+            whose models do not fit the devices at once (1.5 MB a configuration at
+            ``K_max = 10``), or to run at a device's best size: one H100 ran 16,384
+            configurations a call 5% faster than 32,768 (README, GPU). With
+            ``keep_states`` every call's models stay on the devices, so chunks then save no
+            memory. ``None``: every configuration in one call.
         progress: called with the number of configurations finished after each call (for
             example ``tqdm(total=C).update``).
 
@@ -389,7 +389,7 @@ def sweep(
     if chunk is not None:
         given = chunk
         try:
-            chunk = None if isinstance(chunk, bool) else operator.index(chunk)
+            chunk = None if isinstance(chunk, bool | np.bool_) else operator.index(chunk)
         except TypeError:
             chunk = None
         if chunk is None or chunk < 1:

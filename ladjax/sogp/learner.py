@@ -39,11 +39,13 @@ class SparseOnlineGP(NamedTuple):
 
 
 def _check_update(config: SOGPConfig, state, x, y, **kw):
-    return (state, validate_window(config, x), validate_target(config, y)), kw
+    dtype = state.mean.dtype
+    x, y = validate_window(config, x, dtype=dtype), validate_target(config, y, dtype=dtype)
+    return (state, x, y), kw
 
 
 def _check_predict(config: SOGPConfig, state, x, **kw):
-    return (state, validate_window(config, x)), kw
+    return (state, validate_window(config, x, dtype=state.mean.dtype)), kw
 
 
 def from_config(config: SOGPConfig) -> SparseOnlineGP:

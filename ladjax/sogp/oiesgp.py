@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import threading
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -186,6 +187,12 @@ class OIESGP:
     def _programs(self) -> _Programs:
         """This model's eagerly compiled ``update`` and ``predict`` (built on first use; see
         :mod:`ladjax._jit`), one set per model object."""
+        with _PROGRAMS_LOCK:  # threads making the first call at once share one set
+            if "_programs" in self.__dict__:
+                return self.__dict__["_programs"]
+            return self._new_programs()
+
+    def _new_programs(self) -> _Programs:
         return _Programs(
             update=LazyJit(self._update, functools.partial(_check_update, self.config)),
             predict=LazyJit(
@@ -217,14 +224,18 @@ class OIESGP:
 
 
 # The model is hashable (a frozen dataclass of static settings): equal models share programs.
+_PROGRAMS_LOCK = threading.Lock()
+
+
 class _Programs(NamedTuple):
     update: LazyJit
     predict: LazyJit
 
 
 def _check_update(config: SOGPConfig, state: OIESGPState, x, y, step):
-    x, y = validate_window(config, x), validate_target(config, y)
-    return (state, x, y, fixed_scalar(step, np.int32)), {}
+    dtype = state.gp.mean.dtype
+    x, y = validate_window(config, x, dtype=dtype), validate_target(config, y, dtype=dtype)
+    return (state, x, y, fixed_scalar(step, np.int32, "step")), {}
 
 
 def _predict_gp(config: SOGPConfig, gp: SOGPState, x, k):
@@ -232,7 +243,7 @@ def _predict_gp(config: SOGPConfig, gp: SOGPState, x, k):
 
 
 def _check_predict(config: SOGPConfig, gp: SOGPState, x, k):
-    return (gp, validate_window(config, x), k), {}
+    return (gp, validate_window(config, x, dtype=gp.mean.dtype), k), {}
 
 
 def _mask(config: SOGPConfig) -> tuple[bool, ...]:
