@@ -313,7 +313,6 @@ def main() -> None:
         # not in the totals: a CPU's loop and branch thunks span their bodies' thunks
         "control_flow_s": sum(sum(v) for v in control.values()) / 1e6,
         "control_flow_operations": sum(len(v) for v in control.values()),
-        "xla_flags": os.environ.get("XLA_FLAGS", ""),
     }
     buffered = sum(r["share"] for r in rows if r["hlo_op"].startswith("command_buffer"))
     if buffered > 0:

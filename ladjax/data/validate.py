@@ -39,6 +39,7 @@ def check_array(
     units: str = "",
     kind: str = "float",
     leading: tuple[int, ...] | None = None,
+    dtype=None,
 ):
     """Check one array argument and return it as a JAX array.
 
@@ -49,6 +50,8 @@ def check_array(
         units: a short description of the units, for the message.
         kind: ``"float"`` (real floating or integer, converted to float), ``"bool"`` or ``"int"``.
         leading: if given, the exact leading (batch) shape required.
+        dtype: if given, the result's dtype, never weakly typed (a host value, Python scalars
+            included, is cast in numpy before it goes to the device).
 
     Raises:
         TypeError: if the value is not numeric (or not of the right kind).
@@ -68,7 +71,7 @@ def check_array(
         # Host arrays are checked and converted in numpy and put on the device once: eager
         # jnp (even jnp.asarray) compiles a small program for every new shape, 15-70 ms
         # each. Python scalars keep jnp's weak type.
-        host = np_value.ndim > 0
+        host = np_value.ndim > 0 or dtype is not None
     if host:
         arr = value.astype(jax.dtypes.canonicalize_dtype(value.dtype), copy=False)
     else:
@@ -102,6 +105,8 @@ def check_array(
         raise ValueError(
             f"{name}: expected shape {want}{' ' + units if units else ''}, got {tuple(shape)}"
         )
+    if dtype is not None and (arr.dtype != dtype or getattr(arr, "weak_type", False)):
+        arr = arr.astype(dtype)  # numpy on the host, one convert on the device otherwise
     return jax.device_put(arr) if host else arr
 
 

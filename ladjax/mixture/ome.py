@@ -52,7 +52,7 @@ from ladjax.sogp.config import SOGPConfig
 from ladjax.sogp.learner import SparseOnlineGP
 from ladjax.sogp.oiesgp import OIESGP
 from ladjax.sogp.state import Prediction, SOGPState, UpdateInfo
-from ladjax.sogp.update import check_target, check_window, validate_target, validate_window
+from ladjax.sogp.update import check_target, check_window, validate_sample, validate_window
 
 Combine = Literal["wta", "precision"]
 
@@ -576,7 +576,7 @@ class OnlineMixture(NamedTuple):
       (needed only after editing ``state.experts`` by hand).
 
     All but ``init`` and ``params`` come jitted (once per input shape), so a Python loop over
-    samples runs compiled code (see :mod:`ladjax.sogp.learner`); inside your own ``jit``,
+    samples runs compiled code (see :mod:`ladjax._jit`); inside your own ``jit``,
     ``vmap`` or ``scan`` they are inlined.
     """
 
@@ -612,9 +612,7 @@ def _check_x(cfg: SOGPConfig, state: MixtureState, x, **kw):
 
 
 def _check_xy(cfg: SOGPConfig, state: MixtureState, x, y, **kw):
-    dtype = state.bv_sum.dtype
-    x, y = validate_window(cfg, x, dtype=dtype), validate_target(cfg, y, dtype=dtype)
-    return (state, x, y), _scalars(kw)
+    return (state, *validate_sample(cfg, x, y, state.bv_sum.dtype)), _scalars(kw)
 
 
 def mixture(

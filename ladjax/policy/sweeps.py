@@ -399,30 +399,12 @@ def sweep(
     test = None if test is None else dataclasses.replace(_as_batch(test), metadata=())
     mesh = _mesh(devices)
     n_dev = mesh.devices.size
+    per_call = c
     if chunk is not None and c > chunk:
         calls = -(-c // chunk)  # as few calls as chunk allows, of equal size
         per_call = -(-c // calls)
-        size = -(-per_call // n_dev) * n_dev
-        return _sweep_in_chunks(
-            config, params, train, test, values, mesh, keep_states, size, progress
-        )
-    padded = -(-c // n_dev) * n_dev
-    if padded != c:  # repeat the last configuration; its rows are dropped below
-        params = jax.tree_util.tree_map(
-            lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], padded - c, axis=0)]), params
-        )
-    shard = NamedSharding(mesh, PartitionSpec("config"))
-    rep = NamedSharding(mesh, PartitionSpec())
-    params = jax.device_put(params, shard)
-    train = jax.device_put(train, rep)
-    test = None if test is None else jax.device_put(test, rep)
-    out, states = _sweep(config, params, train, test, keep_states=bool(keep_states))
-    got = {k: np.asarray(v)[:c] for k, v in out.items()}
-    if states is not None and padded != c:
-        states = _map_configs(lambda a: a[:c], states)
-    if progress is not None:
-        progress(c)
-    return SweepResult(values=dict(values or {}), metrics=got, states=states)
+    size = -(-per_call // n_dev) * n_dev
+    return _sweep_in_calls(config, params, train, test, values, mesh, keep_states, size, progress)
 
 
 def _padded_rows(x: np.ndarray, lo: int, n: int, size: int) -> np.ndarray:
@@ -444,9 +426,10 @@ def _concat_configs(parts: list[LADState]) -> LADState:
     )
 
 
-def _sweep_in_chunks(config, params, train, test, values, mesh, keep_states, size, progress):
+def _sweep_in_calls(config, params, train, test, values, mesh, keep_states, size, progress):
     """:func:`sweep` as successive calls of ``size`` configurations (a multiple of the
-    device count), the last padded with copies of the final configuration."""
+    device count; one call where ``size`` covers them all), the last padded with copies of
+    the final configuration."""
     host = jax.tree_util.tree_map(np.asarray, params)  # slicing on the host compiles nothing
     c = int(host.w_h.shape[0])
     shard = NamedSharding(mesh, PartitionSpec("config"))
@@ -473,5 +456,7 @@ def _sweep_in_chunks(config, params, train, test, values, mesh, keep_states, siz
         pending = (out, n)
     collect(*pending)
     got = {k: np.concatenate([m[k] for m in metric_parts]) for k in metric_parts[0]}
-    states = _concat_configs(state_parts) if state_parts else None
+    states = None
+    if state_parts:
+        states = state_parts[0] if len(state_parts) == 1 else _concat_configs(state_parts)
     return SweepResult(values=dict(values or {}), metrics=got, states=states)

@@ -19,7 +19,7 @@ from ladjax.sogp import predict as _predict
 from ladjax.sogp import state as _state
 from ladjax.sogp import update as _update
 from ladjax.sogp.config import DeletionScore, KernelName, SOGPConfig, SOGPParams, make_params
-from ladjax.sogp.update import validate_target, validate_window
+from ladjax.sogp.update import validate_sample, validate_window
 
 
 class SparseOnlineGP(NamedTuple):
@@ -39,9 +39,7 @@ class SparseOnlineGP(NamedTuple):
 
 
 def _check_update(config: SOGPConfig, state, x, y, **kw):
-    dtype = state.mean.dtype
-    x, y = validate_window(config, x, dtype=dtype), validate_target(config, y, dtype=dtype)
-    return (state, x, y), kw
+    return (state, *validate_sample(config, x, y, state.mean.dtype)), kw
 
 
 def _check_predict(config: SOGPConfig, state, x, **kw):

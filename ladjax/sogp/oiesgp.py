@@ -40,7 +40,7 @@ from ladjax.sogp.objective import log_predictive, log_predictive_and_kernel
 from ladjax.sogp.rebuild import rebuild
 from ladjax.sogp.sngd import SNGD, SNGDState
 from ladjax.sogp.state import SOGPState, UpdateInfo
-from ladjax.sogp.update import check_target, check_window, validate_target, validate_window
+from ladjax.sogp.update import check_target, check_window, validate_sample, validate_window
 from ladjax.sogp.update import update as gp_update
 
 
@@ -188,18 +188,15 @@ class OIESGP:
         """This model's eagerly compiled ``update`` and ``predict`` (built on first use; see
         :mod:`ladjax._jit`), one set per model object."""
         with _PROGRAMS_LOCK:  # threads making the first call at once share one set
-            if "_programs" in self.__dict__:
+            if "_programs" in self.__dict__:  # another thread built it meanwhile
                 return self.__dict__["_programs"]
-            return self._new_programs()
-
-    def _new_programs(self) -> _Programs:
-        return _Programs(
-            update=LazyJit(self._update, functools.partial(_check_update, self.config)),
-            predict=LazyJit(
-                functools.partial(_predict_gp, self.config),
-                functools.partial(_check_predict, self.config),
-            ),
-        )
+            return _Programs(
+                update=LazyJit(self._update, functools.partial(_check_update, self.config)),
+                predict=LazyJit(
+                    functools.partial(_predict_gp, self.config),
+                    functools.partial(_check_predict, self.config),
+                ),
+            )
 
     def __getstate__(self):
         state = dict(self.__dict__)
@@ -223,7 +220,6 @@ class OIESGP:
         return jnp.exp(state.gp.params.kernel.log_lengthscale)
 
 
-# The model is hashable (a frozen dataclass of static settings): equal models share programs.
 _PROGRAMS_LOCK = threading.Lock()
 
 
@@ -233,8 +229,7 @@ class _Programs(NamedTuple):
 
 
 def _check_update(config: SOGPConfig, state: OIESGPState, x, y, step):
-    dtype = state.gp.mean.dtype
-    x, y = validate_window(config, x, dtype=dtype), validate_target(config, y, dtype=dtype)
+    x, y = validate_sample(config, x, y, state.gp.mean.dtype)
     return (state, x, y, fixed_scalar(step, np.int32, "step")), {}
 
 

@@ -34,45 +34,17 @@ from ladjax.sogp.likelihoods import gaussian_coefficients, probit_coefficients
 from ladjax.sogp.state import SOGPState, UpdateInfo, active_mask
 
 
-def _host_cast(value, dtype, reshape: dict | None = None):
-    """A host (non-JAX) numeric ``value`` as a numpy array of ``dtype``, its shape mapped by
-    ``reshape`` (``{(): (1,)}``): converted on the host, so that an eager call's program does
-    not depend on how the caller spelled it. Anything else is returned as it came, for
-    :func:`ladjax.data.validate.check_array` to judge."""
-    if isinstance(value, jax.Array | Tracer) or value is None:
-        return value
-    arr = np.asarray(value)
-    if arr.dtype.kind not in "biuf":
-        return value
-    if reshape and arr.shape in reshape:
-        arr = arr.reshape(reshape[arr.shape])
-    return arr.astype(dtype)
-
-
-def _device_cast(arr, dtype, reshape: dict | None = None):
-    """A checked JAX array in ``dtype``, its shape mapped by ``reshape`` (eager ops only where
-    it differs)."""
-    if reshape and arr.shape in reshape:
-        arr = arr.reshape(reshape[arr.shape])
-    if arr.dtype != dtype or getattr(arr, "weak_type", False):
-        arr = arr.astype(dtype)
-    return arr
-
-
 def validate_window(config: SOGPConfig, x, name: str = "x", dtype=None):
-    """Check one input window ``(tau, dim)`` (shape and dtype only) and return it as an array
-    (a host value as a device array, a JAX array as it is). With ``dtype`` (eager calls),
-    returned in that dtype, cast on the host where it came from the host."""
-    if dtype is not None:
-        x = _host_cast(x, dtype)
-    arr = check_array(
+    """Check one input window ``(tau, dim)`` (shape and dtype only) and return it as an array;
+    with ``dtype`` (eager calls), in that dtype."""
+    return check_array(
         name,
         x,
         (config.tau, config.dim),
         units=f"(one window: tau={config.tau} samples x dim={config.dim} features)",
         leading=(),
+        dtype=dtype,
     )
-    return arr if dtype is None else _device_cast(arr, dtype)
 
 
 def check_window(config: SOGPConfig, x, dtype, name: str = "x") -> Float[Array, "tau d"]:
@@ -83,22 +55,29 @@ def check_window(config: SOGPConfig, x, dtype, name: str = "x") -> Float[Array, 
 def validate_target(config: SOGPConfig, y, dtype=None):
     """Check one target (shape and dtype only): ``(p,)`` or scalar for a regressor, a scalar
     or ``(1,)`` label; returned as an array, not yet reshaped or cast. With ``dtype`` (eager
-    calls), returned as ``(p,)`` of that dtype (labels not yet mapped to +-1)."""
+    calls), returned in that dtype with a scalar as ``(1,)``, so that both spellings share one
+    program (labels not yet mapped to +-1)."""
     p = config.n_outputs
     what = (
         "(regression target)" if config.likelihood == "gaussian" else "(class label, > 0 positive)"
     )
     kind = "float" if config.likelihood == "gaussian" else "bool"
-    raw = y
-    scalar = {(): (1,)} if p == 1 else None  # () and (1,): one program
-    if dtype is not None:
-        y = _host_cast(y, dtype, scalar)
-    arr = check_array("y", y, (), units=what, kind=kind)
+    host = y is not None and not isinstance(y, jax.Array | Tracer)
+    if dtype is not None and p == 1 and host and np.ndim(y) == 0:
+        y = np.reshape(y, (1,))  # on the host, before it goes to the device
+    arr = check_array("y", y, (), units=what, kind=kind, dtype=dtype)
     if arr.shape not in ((p,),) + (((),) if p == 1 else ()):
         shape = f"({p},)" + (" or ()" if p == 1 else "")
-        got = np.shape(raw) if not isinstance(raw, jax.Array | Tracer) else raw.shape
-        raise ValueError(f"y: expected shape {shape} {what}, got {tuple(got)}")
-    return arr if dtype is None else _device_cast(arr, dtype, scalar)
+        raise ValueError(f"y: expected shape {shape} {what}, got {arr.shape}")
+    if dtype is not None and arr.shape != (p,):
+        arr = arr.reshape(p)  # a JAX scalar
+    return arr
+
+
+def validate_sample(config: SOGPConfig, x, y, dtype):
+    """``(x, y)`` checked as :func:`validate_window` and :func:`validate_target` do, in
+    ``dtype``: what an eager call hands to its compiled update."""
+    return validate_window(config, x, dtype=dtype), validate_target(config, y, dtype=dtype)
 
 
 def check_target(config: SOGPConfig, y, dtype) -> Float[Array, " p"]:
