@@ -18,6 +18,10 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
         "ladjax.commands.reproduce",
         "The paper's §5 simulation experiment (the main job).",
     ),
+    "experiment": (
+        "ladjax.commands.experiment",
+        "Beyond the paper: latent h, blended control, cross-course generalisation.",
+    ),
     "demo": ("ladjax.commands.demo", "Online learning on a synthetic stream (the first job)."),
     "simulate": ("ladjax.commands.simulate", "Simulated wheelchair demonstrations (MJX)."),
     "record": ("ladjax.commands.record", "Record a demonstration (or import a log) to MCAP."),

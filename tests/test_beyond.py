@@ -234,3 +234,68 @@ def test_rig_observables_follow_the_mode():
     assert float(jnp.std(o2.coupling_force[0, 5:30])) > 0.0
     with pytest.raises(ValueError, match="user, action, h"):
         rig_observables(jax.random.key(0), u, a, h[:-1])
+
+
+# ------------------------------------------------------------------------------ expert spawn test
+
+
+def _stream(n=150, tau=3, seed=0):
+    rng = np.random.default_rng(seed)
+    x = np.cumsum(rng.normal(scale=0.3, size=(n + tau, 2)), axis=0)
+    windows = np.stack([x[i : i + tau] for i in range(n)])
+    return jnp.asarray(windows, jnp.float32), jnp.asarray(np.sin(windows[:, -1, :1]), jnp.float32)
+
+
+def _grow(spawn_test, w_gen=0.4):
+    from ladjax import mixture, sogp
+
+    learner = sogp.regressor(capacity=8, tau=3, dim=2)
+    params = learner.params(lengthscale=1.0, amplitude=0.1, noise=0.01)
+    ome = mixture.mixture(learner, k_max=30, spawn_test=spawn_test)
+    state = ome.init(params, w_gen=w_gen)
+    xs, ys = _stream()
+    firsts = []
+    for x, y in zip(xs, ys, strict=True):
+        state, info = ome.update(state, x, y)
+        firsts.append(np.asarray(info.distances))
+    return int(np.sum(np.asarray(state.active))), state, firsts
+
+
+def test_spread_spawn_test_is_eq7_for_one_bv_and_grows_fewer_experts():
+    from ladjax.mixture.ome import MixtureConfig
+
+    n_eq7, _, d7 = _grow("eq7")
+    n_spread, _, ds = _grow("spread")
+    # the second sample meets one expert of one BV: both tests see the same distance
+    np.testing.assert_array_equal(d7[1], ds[1])
+    assert 1 <= n_spread < n_eq7
+    with pytest.raises(ValueError, match="spawn_test: expected"):
+        MixtureConfig(k_max=3, spawn_test="loose")
+
+
+def test_ladconfig_spawn_test_validated():
+    from ladjax.policy import LADConfig
+
+    assert LADConfig().spawn_test == "eq7"  # the paper's test stays the default
+    with pytest.raises(ValueError, match="spawn_test"):
+        LADConfig(spawn_test="loose")
+
+
+# ------------------------------------------------------------------------------ the command
+
+
+def test_experiment_refuses_to_overwrite(tmp_path):
+    from click.testing import CliRunner
+
+    from ladjax.cli import main
+
+    (tmp_path / "blend.json").write_text("{}")
+    res = CliRunner().invoke(main, ["experiment", "blend", "--quick", "-o", str(tmp_path)])
+    assert res.exit_code != 0
+    assert "blend.json" in res.output and "--overwrite" in res.output
+    assert "Traceback" not in res.output
+    assert (tmp_path / "blend.json").read_text() == "{}"
+    res = CliRunner().invoke(main, ["experiment", "--help"])
+    assert res.exit_code == 0
+    for name in ("latent-h", "blend", "cross-course", "experts"):
+        assert name in res.output

@@ -15,6 +15,7 @@ EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
 # script -> extra arguments that keep the run short (the script's own defaults otherwise)
 SMALL = {
+    "blended_policy.py": ["--demos", "1", "--laps", "2", "--k-max", "4"],
     "confidence_gate_closed_loop.py": [
         "--gates",
         "none",

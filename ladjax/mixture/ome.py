@@ -55,6 +55,7 @@ from ladjax.sogp.state import Prediction, SOGPState, UpdateInfo
 from ladjax.sogp.update import check_target, check_window, validate_sample, validate_window
 
 Combine = Literal["wta", "precision"]
+SpawnTest = Literal["eq7", "spread"]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -153,12 +154,17 @@ class MixtureConfig:
             configurations, ``bench/bench_sweep_scaling.py``: 0.80 against 0.78 million
             configuration-steps/s; 0.71 before the rows were aligned to 128 bytes). Only speed and
             the number of state arrays depend on it: results are bit-identical.
+        spawn_test: what the expert-creation test compares with ``-log w_gen``: ``"eq7"``
+            (default, the paper) the eq. 7 distance ``d_k``; ``"spread"`` its excess over
+            the expert's own spread ``1 - S_k / m_k^2`` (opt-in; routing to the nearest
+            expert is eq. 7's either way).
     """
 
     k_max: int
     combine: Combine = "wta"
     route_copy: bool = dataclasses.field(default_factory=default_route_copy)
     pack_experts: bool = dataclasses.field(default_factory=default_pack_experts)
+    spawn_test: SpawnTest = "eq7"
 
     def __post_init__(self):
         k = self.k_max
@@ -170,6 +176,8 @@ class MixtureConfig:
             raise ValueError(f"route_copy: expected a bool, got {self.route_copy!r}")
         if not isinstance(self.pack_experts, bool):
             raise ValueError(f"pack_experts: expected a bool, got {self.pack_experts!r}")
+        if self.spawn_test not in ("eq7", "spread"):
+            raise ValueError(f"spawn_test: expected 'eq7' or 'spread', got {self.spawn_test!r}")
 
 
 class MixtureState(NamedTuple):
@@ -407,6 +415,20 @@ def _distances(expert: _Expert, state: MixtureState, k_x) -> Float[Array, " K"]:
     return jnp.where(state.active & (gp.size > 0), d, jnp.inf)
 
 
+def _novelty(config: MixtureConfig, expert: _Expert, state: MixtureState, d):
+    """The distance the spawn test compares with ``-log w_gen``: eq. 7's ``d_k`` itself, or
+    with ``spawn_test="spread"`` its excess over the expert's own spread
+    ``r_k = 1 - S_k / m_k^2`` (the mean squared feature-space distance of its BVs to their
+    centroid), ``d_k - r_k = 2 (S_k / m_k^2 - mean_j kappa(b_j, x))``: a window is novel to
+    an expert when it is less like the expert's BVs than they are like each other, by the
+    margin ``-log w_gen / 2``. One BV has no spread, so the first spawns are eq. 7's."""
+    if config.spawn_test == "eq7":
+        return d
+    gp = expert.gp(_view(state.experts))
+    m = jnp.maximum(gp.size, 1).astype(d.dtype)
+    return d - (1.0 - state.bv_sum / (m * m))
+
+
 def route(
     config: MixtureConfig, expert: _Expert, state: MixtureState, x
 ) -> tuple[Int[Array, ""], Float[Array, " K"]]:
@@ -483,7 +505,7 @@ def update(
             distances=d,
             n_experts=jnp.where(learn, info.n_experts, n_active),
         )
-    close = jnp.any(state.active & (jnp.exp(-d) >= state.w_gen))
+    close = jnp.any(state.active & (jnp.exp(-_novelty(config, expert, state, d)) >= state.w_gen))
     spawn = ok & (n_active < config.k_max) & ~close
     k = jnp.where(spawn, jnp.argmin(state.active), jnp.argmin(d)).astype(jnp.int32)
     commit = spawn | (n_active > 0)
@@ -622,6 +644,7 @@ def mixture(
     combine: Combine = "wta",
     route_copy: bool | None = None,
     pack_experts: bool | None = None,
+    spawn_test: SpawnTest = "eq7",
 ) -> OnlineMixture:
     """An online mixture of ``k_max`` experts of type ``learner``.
 
@@ -634,6 +657,9 @@ def mixture(
             ``None``: :func:`default_route_copy`, on where the default backend is a CPU.
         pack_experts: store the experts one buffer per dtype (see :class:`MixtureConfig`);
             ``None``: :func:`default_pack_experts`, on where the default backend is a CPU.
+        spawn_test: ``"eq7"`` (the paper: spawn when ``exp(-d_k) < w_gen`` for every
+            expert) or ``"spread"`` (``d_k`` less the expert's own spread; see
+            :class:`MixtureConfig`).
 
     Example::
 
@@ -647,7 +673,7 @@ def mixture(
         route_copy = default_route_copy()
     if pack_experts is None:
         pack_experts = default_pack_experts()
-    config = MixtureConfig(k_max, combine, route_copy, pack_experts)
+    config = MixtureConfig(k_max, combine, route_copy, pack_experts, spawn_test)
     expert = _adapt(learner)
     check_x = functools.partial(_check_x, expert.config)
     check_xy = functools.partial(_check_xy, expert.config)

@@ -107,6 +107,9 @@ class LADConfig:
             :class:`ladjax.mixture.MixtureConfig`). ``None`` (default): on where JAX's default
             backend is a CPU (:func:`ladjax.mixture.default_pack_experts`). Speed only: the
             results are bit-identical.
+        spawn_test: the mixtures' expert-creation test (:class:`ladjax.mixture.MixtureConfig`):
+            ``"eq7"`` (the paper) or ``"spread"`` (eq. 7's distance less the expert's own
+            spread; not in the paper).
         rate_hz: the learner's sample rate [Hz] (10 in the paper; faster loops decimate).
         assist_max_var: optional confidence gate (not in the paper; default off): assist only
             where the How-to-Help latent variance ``V[f(x)]`` is below this fraction of the
@@ -136,6 +139,7 @@ class LADConfig:
     combine: Literal["wta", "precision"] = "wta"
     route_copy: bool | None = None
     pack_experts: bool | None = None
+    spawn_test: Literal["eq7", "spread"] = "eq7"
     rate_hz: float = 10.0
     assist_max_var: float | None = None
 
@@ -166,6 +170,8 @@ class LADConfig:
             raise ValueError(f"route_copy: expected None or a bool, got {self.route_copy!r}")
         if self.pack_experts is not None and not isinstance(self.pack_experts, bool):
             raise ValueError(f"pack_experts: expected None or a bool, got {self.pack_experts!r}")
+        if self.spawn_test not in ("eq7", "spread"):
+            raise ValueError(f"spawn_test: expected 'eq7' or 'spread', got {self.spawn_test!r}")
         if not np.isfinite(self.rate_hz) or self.rate_hz <= 0:
             raise ValueError(f"rate_hz: must be finite and > 0 [Hz], got {self.rate_hz!r}")
         g = self.assist_max_var
