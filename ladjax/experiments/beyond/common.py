@@ -8,6 +8,7 @@ here and the reproduction's are computed the same way.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 from pathlib import Path
@@ -26,7 +27,7 @@ from ladjax.experiments.reproduce import (
     zone_attribution,
 )
 from ladjax.policy import LADConfig, auc, count_experts, init, replay, rmse
-from ladjax.policy.blend import blend_hook, blend_weight
+from ladjax.policy.blend import blend_hook, blended_step
 
 MODEL_SEED_OFFSET = 4
 """The closed loop's impaired drivers use ``key(seed + 4)``, the key of the reproduction's
@@ -152,30 +153,7 @@ def drive(course: Course, cfg: LADConfig, models, mapping: str, n_laps: int, see
     )
     demo = to_demonstration(course.env, res, "assisted")
     mask = np.asarray(demo.mask)
-    lam = np.zeros(mask.shape)
-    for i in range(n_laps):
-        m = models[i % len(models)]
-        one = jax.tree_util.tree_map(lambda x, i=i: x[i], demo)
-        fresh_w = stack_states([m], 1, cfg)
-        m = jax.tree_util.tree_map(lambda x: x[0], fresh_w)
-        _, out = replay(cfg, m, one, learn=False)
-        available = (
-            (np.asarray(out.n_experts_when) > 0)
-            & (np.asarray(out.n_experts_how) > 0)
-            & np.asarray(out.valid)
-            & np.all(np.isfinite(np.asarray(out.action)), axis=-1)
-        )
-        lam[i] = np.asarray(
-            blend_weight(
-                mapping,
-                out.p_help,
-                out.action_var,
-                cfg.how.amplitude,
-                cfg.w_h,
-                available,
-                cfg.assist_max_var,
-            )
-        )
+    lam = np.asarray(_weights(cfg, mapping, states, res.records.observation))
     lam = np.where(mask, lam, 0.0)
     return {
         "lap_time_s": np.asarray(lap_times(res.final))[:, 0].astype(float),
@@ -189,6 +167,21 @@ def drive(course: Course, cfg: LADConfig, models, mapping: str, n_laps: int, see
         "progress": np.asarray(res.records.progress),
         "mask": mask,
     }
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _weights(cfg, mapping, states, observations):
+    """``(B, T)`` assistance weights of each lap's observations under its own model, in test
+    mode: what the closed-loop hook computed (the model does not learn in closed loop)."""
+
+    def one(state, obs):
+        def body(s, o):
+            s, out = blended_step(cfg, mapping, s, o)
+            return s, out.lam
+
+        return jax.lax.scan(body, state, obs)[1]
+
+    return jax.vmap(one)(states, observations)
 
 
 _HOOKS: dict = {}

@@ -34,17 +34,18 @@ from ladjax.policy import LADConfig, config_to_dict
 
 VARIANTS = {
     "fig3a": (
-        dict(notch_depth=1.5, slant_deg=10.0, left_radius=0.7, soft_radius=3.0),
-        dict(notch_depth=2.0, slant_deg=28.0, left_radius=0.6, bottom_width=1.9),
+        dict(notch_depth=1.6, slant_deg=15.0, left_radius=0.7),
+        dict(notch_depth=2.0, slant_deg=28.0),
     ),
     "fig3b": (
-        dict(notch_depth=1.5, slant_deg=10.0, left_radius=0.7, bump_height=1.3),
-        dict(notch_depth=1.95, slant_deg=28.0, left_radius=0.6, roof_deg=25.0),
+        dict(notch_depth=1.5, slant_deg=10.0),
+        dict(notch_depth=1.9, slant_deg=25.0, roof_deg=25.0),
     ),
 }
 """Geometric variants of each shipped course (keyword arguments of its spec factory in
 :mod:`ladjax.sim.courses`), chosen to change where and how sharply the chair turns, not
-tuned on any result."""
+tuned on any result (only checked to be valid geometry: a shallower notch with a gentler
+slant, and a deeper one with a steeper slant)."""
 
 
 def variant_specs(course: str, n: int) -> list:

@@ -83,6 +83,7 @@ def run_experts(cfg: ExpertsConfig | None = None, progress=common.no_progress):
     t0 = time.perf_counter()
     rules = {}
     course = common.record(cfg.course, cfg.n_demos, cfg.seed)  # the reproduction's demos
+    spread = {r: spreads(cfg.reproduce(r).model, course.demos, cfg.n_demos - 1) for r in cfg.rules}
     for rule in cfg.rules:
         rcfg = cfg.reproduce(rule)
         res = run_reproduce(rcfg, progress=progress)
@@ -98,7 +99,7 @@ def run_experts(cfg: ExpertsConfig | None = None, progress=common.no_progress):
             "lap_time_s": cl["lap_time_s"],
             "model_over_demonstrator": cl["model_over_demonstrator"],
             "model_assistance": cl["model_assistance"],
-            "spreads": spreads(rcfg.model, course.demos, cfg.n_demos - 1),
+            "spreads": spread[rule],
         }
     summary = {
         "experiment": "expert count at Table 1's w_gen (beyond the paper)",

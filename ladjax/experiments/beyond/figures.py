@@ -73,6 +73,7 @@ def blend_figures(summary: dict, arrays: dict, out) -> list[Path]:
         ax0 = fig.add_subplot(1, len(pols) + 1, 1)
         laps = [arrays[f"{name}/{p}/lap_time_s"] for p in pols]
         ax0.boxplot([x[np.isfinite(x)] for x in laps], tick_labels=pols)
+        ax0.tick_params(axis="x", labelrotation=30, labelsize=7)
         dem = c["demonstrator_lap_time_s"]["mean"]
         ax0.axhline(dem, ls="--", color="k", lw=0.8, label="demonstrator")
         ax0.set_ylabel("lap time [s]")
@@ -88,7 +89,7 @@ def blend_figures(summary: dict, arrays: dict, out) -> list[Path]:
                 arrays[f"{name}/{p}/pose"],
                 arrays[f"{name}/{p}/lam"],
                 arrays[f"{name}/{p}/mask"],
-                f"{p}: authority {m['user_authority']:.2f}, "
+                f"{p}\nauthority {m['user_authority']:.2f}, "
                 f"outside hard {m['assistance_outside_hard'] or 0:.0%}",
             )
         if sc is not None:
@@ -152,7 +153,7 @@ def cross_figures(summary: dict, arrays: dict, out) -> list[Path]:
             arrays[f"{k}/pose"],
             arrays[f"{k}/assist"].astype(float),
             arrays[f"{k}/mask"],
-            f"{k}: AUC {r['test']['auc']['median']:.3f}, in hard "
+            f"{k}\nAUC {r['test']['auc']['median']:.3f}, in hard "
             f"{r['closed_loop']['steps_assisted']['hard_fraction'] or 0:.0%}",
         )
     path = out / "cross_course.png"
