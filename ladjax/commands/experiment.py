@@ -80,6 +80,7 @@ def _progress(desc, total):
 def _finish(name, module, summary, arrays, out: Path, plot: bool, overwrite: bool):
     from ladjax.experiments.beyond.common import write_json
 
+    path = write_json(out / f"{name}.json", summary, overwrite=True)  # before the figures
     files = []
     if plot:
         try:
@@ -88,8 +89,8 @@ def _finish(name, module, summary, arrays, out: Path, plot: bool, overwrite: boo
             click.echo(
                 "matplotlib not installed: no figures (pip install 'ladjax[plot]')", err=True
             )
-    summary["figures"] = [Path(f).name for f in files]
-    path = write_json(out / f"{name}.json", summary, overwrite=True)
+        summary["figures"] = [Path(f).name for f in files]
+        write_json(path, summary, overwrite=True)
     m = summary["machine"]
     click.echo(
         f"\nladjax experiment {name.replace('_', '-')} — {m['backend']} ({m['device']}), "
@@ -149,18 +150,34 @@ def blend(courses, quick, demos, permutations, laps, k_max, seed, output, plot, 
 
 @command.command("cross-course")
 @click.option(
+    "--pair",
+    "pairs",
+    multiple=True,
+    metavar="TRAIN:TEST",
+    help="A (train, test) pair, e.g. fig3a:fig3b or fig3a+variants:fig3b (repeatable) "
+    "[both directions, in-course references, and with variants].",
+)
+@click.option(
     "--variants/--no-variants",
     default=True,
     show_default=True,
     help="Also train on each course with variant courses of our own making.",
 )
 @_common
-def cross_course(variants, quick, demos, permutations, laps, k_max, seed, output, plot, overwrite):
+def cross_course(
+    pairs, variants, quick, demos, permutations, laps, k_max, seed, output, plot, overwrite
+):
     """Train on one course, test on the other (both directions), with the reproduction's
     metrics."""
     from ladjax.experiments.beyond import cross_course as mod
 
-    cfg = _config(mod.CrossConfig, quick, demos, permutations, laps, k_max, seed)
+    extra = {}
+    if pairs:
+        bad = [p for p in pairs if p.count(":") != 1]
+        if bad:
+            raise click.BadParameter(f"expected TRAIN:TEST, got {bad[0]!r}", param_hint="--pair")
+        extra["pairs"] = tuple(tuple(p.split(":")) for p in pairs)
+    cfg = _config(mod.CrossConfig, quick, demos, permutations, laps, k_max, seed, **extra)
     if not variants:
         cfg = dataclasses.replace(
             cfg, pairs=tuple(p for p in cfg.pairs if not p[0].endswith("+variants"))

@@ -135,7 +135,7 @@ class CrossConfig:
 def _interleave(sets: list, order) -> list:
     """Demonstration ``order[k]`` of every training course in turn: the model meets each
     course's hard turns from the first demonstrations on."""
-    return [s[int(i)] for i in order for s in sets]
+    return [s.demos[int(i)] for i in order for s in sets]
 
 
 def run_cross_course(cfg: CrossConfig | None = None, progress=common.no_progress):
@@ -206,8 +206,8 @@ def run_cross_course(cfg: CrossConfig | None = None, progress=common.no_progress
 def format_table(summary: dict) -> str:
     f = common.fmt
     head = (
-        f"  {'train -> test':<24} {'test AUC':>17} {'RMSE w':>7} {'lap [s]':>12} {'/dem.':>6} "
-        f"{'in hard':>8} {'soft/left/none':>15}"
+        f"  {'train -> test':<24} {'test AUC (median, min)':>23} {'RMSE w':>7} "
+        f"{'lap [s]':>12} {'/dem.':>6} {'in hard':>8} {'soft/left/none':>15}"
     )
     lines = [head, "  " + "-" * (len(head) - 2)]
     for key, r in summary["runs"].items():
@@ -216,9 +216,9 @@ def format_table(summary: dict) -> str:
         lt = c["lap_time_s"]
         lap = "—" if lt["mean"] is None else f"{lt['mean']:.1f} ± {lt['std']:.1f}"
         za = c["steps_assisted"]
-        rng = f"[{f(t['auc']['min'], '.3f')}]"
+        rng = f"(min {f(t['auc']['min'], '.3f')})"
         lines.append(
-            f"  {key:<24} {f(a, '.4f'):>8}{rng:>9} {f(t['rmse_angular']['median'], '.3f'):>7} "
+            f"  {key:<24} {f(a, '.4f'):>8} {rng:>14} {f(t['rmse_angular']['median'], '.3f'):>7} "
             f"{lap:>12} {f(c['over_demonstrator']):>6} {f(za['hard_fraction'], '.1%'):>8} "
             f"{za['soft_right']:>5}/{za['left']}/{za['none']}"
         )
