@@ -179,7 +179,7 @@ def _parse_overrides(overrides) -> dict:
 def build_model(model_path, k_max, capacity, adapt, overrides=()):
     """``(model, state)``: loaded from ``model_path``, or a new (Table 1) model with the given
     changes and ``state`` ``None`` (untrained)."""
-    from ladjax.io.runner import lad_model
+    from ladjax.io.lad_model import lad_model
     from ladjax.policy import LADConfig, load_model
 
     if model_path is not None:

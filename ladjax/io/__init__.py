@@ -10,10 +10,15 @@ them, so ``import ladjax.io`` itself is free):
   limited control, the grip-to-command map;
 * :mod:`ladjax.io.can` - the chair's DBC frames, the host link and its watchdog, a simulated
   chair (python-can, cantools);
-* :mod:`ladjax.io.record` - MCAP recording, truncation-tolerant reading, compiling to
-  demonstration arrays, bitwise replay, CAN-log and ROS-bag import (mcap);
+* recordings (mcap): :mod:`ladjax.io.mcap_write` - MCAP recording;
+  :mod:`ladjax.io.mcap_read` - reading it back, also cut-short or damaged files;
+  :mod:`ladjax.io.compile` - a recording as demonstration arrays;
+  :mod:`ladjax.io.importers` - CAN-log and ROS-bag import; :mod:`ladjax.io.replay` - bitwise
+  replay; :mod:`ladjax.io.record` re-exports all of them;
 * :mod:`ladjax.io.runner` - the real-time loops around the LAD step (learning while the
-  demonstrator demonstrates, assisting after); :mod:`ladjax.io.session` - a whole simulated
-  session (or a hardware one);
+  demonstrator demonstrates, assisting after); :mod:`ladjax.io.realtime` - thread priorities,
+  the garbage-collector monitor, latency statistics, the step's warm-up;
+  :mod:`ladjax.io.lad_model` - the LAD model a session runs and its config as JSON;
+  :mod:`ladjax.io.session` - a whole simulated session (or a hardware one);
 * :mod:`ladjax.io.clock` - wall and manual clocks (every timeout takes an injected clock).
 """

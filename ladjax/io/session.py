@@ -17,11 +17,16 @@ import numpy as np
 
 from ladjax.io.can import ChairLink, SimChair, virtual_bus
 from ladjax.io.clock import Clock, ManualClock, MonotonicClock
-from ladjax.io.falcon import FalconDevice, LinkFaults, ScriptedHand, SimFirmware
+from ladjax.io.falcon import FalconDevice, FtdiTransport, LinkFaults, ScriptedHand, SimFirmware
 from ladjax.io.haptics import CommandMap, PairedControllers
-from ladjax.io.record import Recorder
+from ladjax.io.mcap_write import Recorder
 from ladjax.io.runner import HapticLoop, Runner, RunnerConfig
 from ladjax.policy import LADModel
+
+try:  # optional: the [io] extra (a hardware session opens a real bus)
+    import can  # type: ignore[import-not-found]
+except ImportError:  # pragma: no cover
+    can = None
 
 
 @dataclass
@@ -237,10 +242,6 @@ def build_hardware_session(
     Raises:
         DeviceUnavailable: a Falcon, pyftdi or the firmware file is missing.
     """
-    import can
-
-    from ladjax.io.falcon import FtdiTransport
-
     clock = MonotonicClock()
     cfg = config if config is not None else RunnerConfig()
 
@@ -253,6 +254,8 @@ def build_hardware_session(
         demo = FalconDevice(transport(demonstrator_index), clock=clock, name="demonstrator")
     owns_bus = bus is None
     if owns_bus:
+        if can is None:
+            raise ImportError("a hardware session needs python-can: pip install 'ladjax[io]'")
         bus = can.Bus(interface=can_interface, channel=can_channel)
     rec = (
         Recorder(record, {"backend": "hardware", "mode": cfg.mode}, threaded=True)
