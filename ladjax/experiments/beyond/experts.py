@@ -63,6 +63,11 @@ def spreads(cfg, demos, n_train: int) -> dict:
     """The When-to-Help experts' spreads ``r_k = 1 - S_k / m_k^2`` after training on the
     first ``n_train`` demonstrations, against the spawn radius ``-log w_gen``."""
     state, _ = common.train(cfg, [demos[i] for i in range(n_train)])
+    return spread_of(cfg, state)
+
+
+def spread_of(cfg, state) -> dict:
+    """:func:`spreads` of a trained LAD state."""
     mix = state.when
     gp = mix.experts.gp if hasattr(mix.experts, "gp") else mix.experts
     m = np.maximum(np.asarray(gp.size, float), 1.0)
