@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 
 import jax
@@ -262,12 +263,36 @@ def _grow(spawn_test, w_gen=0.4):
 
 
 def test_spread_spawn_test_is_eq7_for_one_bv_and_grows_fewer_experts():
-    from ladjax.mixture.ome import MixtureConfig
+    from ladjax import mixture, sogp
+    from ladjax.mixture.ome import MixtureConfig, _adapt, _novelty
 
-    n_eq7, _, d7 = _grow("eq7")
-    n_spread, _, ds = _grow("spread")
-    # the second sample meets one expert of one BV: both tests see the same distance
-    np.testing.assert_array_equal(d7[1], ds[1])
+    learner = sogp.regressor(capacity=8, tau=3, dim=2)
+    params = learner.params(lengthscale=1.0, amplitude=0.1, noise=0.01)
+    ome = mixture.mixture(learner, k_max=30)
+    xs, ys = _stream(n=12)
+    state, _ = ome.update(ome.init(params, w_gen=0.4), xs[0], ys[0])  # one expert, one BV
+    _, d = ome.kernel_rows(state, xs[5])
+    spread = dataclasses.replace(ome.config, spawn_test="spread")
+    eq7 = dataclasses.replace(ome.config, spawn_test="eq7")
+    expert = _adapt(learner)
+    assert (
+        np.asarray(_novelty(spread, expert, state, d)).tobytes()
+        == np.asarray(_novelty(eq7, expert, state, d)).tobytes()
+    )  # no spread with one BV: the paper's test exactly
+    for x, y in zip(xs[1:], ys[1:], strict=True):
+        state, _ = ome.update(state, x, y)
+    _, d = ome.kernel_rows(state, xs[-1])
+    gp = expert.gp(state.experts)
+    m = np.maximum(np.asarray(gp.size, float), 1)
+    r = 1 - np.asarray(state.bv_sum) / m**2
+    act = np.asarray(state.active)
+    np.testing.assert_allclose(
+        np.asarray(_novelty(spread, expert, state, d))[act],
+        np.asarray(d)[act] - r[act],
+        rtol=1e-6,
+    )
+    n_eq7, _, _ = _grow("eq7")
+    n_spread, _, _ = _grow("spread")
     assert 1 <= n_spread < n_eq7
     with pytest.raises(ValueError, match="spawn_test: expected"):
         MixtureConfig(k_max=3, spawn_test="loose")
