@@ -40,8 +40,10 @@ def main() -> None:
     cfg = default_model(k_max=args.k_max)
     model, _ = replay(cfg, init(cfg, cfg.params()), demos[0], learn=True)
 
+    # each lap starts with an empty window (a new drive) and the same trained experts
+    fresh = model._replace(window=init(cfg).window)
     drivers = randomized_params(jax.random.key(4), args.laps, "impaired")
-    states = jax.tree_util.tree_map(lambda x: np.broadcast_to(x, (args.laps, *x.shape)), model)
+    states = jax.tree_util.tree_map(lambda x: np.broadcast_to(x, (args.laps, *x.shape)), fresh)
     dt = env.config.control_dt
     print(f"{'policy':<12} {'lap [s]':>8} {'authority':>9} {'jerk w [rad/s^3]':>17}")
     for mapping in MAPPINGS:
@@ -58,11 +60,15 @@ def main() -> None:
         # observations through it gives the predictions it drove with
         laps = to_demonstration(env, res, "assisted")
         mask = np.asarray(laps.mask)
-        fresh = model._replace(window=init(cfg).window)
         lam = np.zeros(mask.shape)
         for i in range(args.laps):
             _, out = replay(cfg, fresh, laps[i], learn=False)
-            ok = (np.asarray(out.n_experts_when) > 0) & (np.asarray(out.n_experts_how) > 0)
+            ok = (
+                (np.asarray(out.n_experts_when) > 0)
+                & (np.asarray(out.n_experts_how) > 0)
+                & np.asarray(out.valid)
+                & np.all(np.isfinite(np.asarray(out.action)), axis=-1)
+            )
             lam[i] = blend_weight(
                 mapping, out.p_help, out.action_var, cfg.how.amplitude, cfg.w_h, ok
             )
