@@ -431,7 +431,8 @@ def test_recording_is_readable_up_to_the_fault_after_a_crash(tmp_path, kw, kind)
     assert runner.link.faults[0].kind == kind
     offsets = list(runner.recorder.flush_offsets)
     runner.recorder._file.flush()
-    data = (tmp_path / "s.mcap").read_bytes()  # the process "dies" here: no footer
+    # the process "dies" here: no footer, the data is in the partial file
+    data = open(runner.recorder.partial_path, "rb").read()
     runner.link.bus.shutdown()
     chair.bus.shutdown()
     # the fault was flushed at once: the file up to the last flush holds it

@@ -54,23 +54,40 @@ def _can_messages_to_recording(messages: Iterable, recorder: Recorder) -> dict[s
     return counts
 
 
-def import_can_log(log_path: str | os.PathLike, out_path: str | os.PathLike) -> dict[str, int]:
+def import_can_log(
+    log_path: str | os.PathLike, out_path: str | os.PathLike, overwrite: bool = False
+) -> dict[str, int]:
     """Convert a python-can log (``.blf``, ``.asc``, candump ``.log``, ...) of the chair's
     frames to a ladjax MCAP recording. Invalid frames are kept in ``/can/rx`` (marked
-    ``accepted: false``) and counted. Returns the counts."""
+    ``accepted: false``) and counted. Returns the counts. The output is created only when
+    the whole log was read.
+
+    Raises:
+        FileNotFoundError: no ``log_path``.
+        FileExistsError: ``out_path`` exists and ``overwrite`` is off.
+        ValueError: ``log_path`` is not a log python-can reads, or holds no frame.
+    """
     if can is None:
         raise ImportError("importing CAN logs needs python-can: pip install 'ladjax[io]'")
     log_path = os.fspath(log_path)
     if not os.path.isfile(log_path):
         raise FileNotFoundError(log_path)
-    with Recorder(out_path, {"imported_from": os.path.basename(log_path)}) as rec:
-        reader = can.LogReader(log_path)
+    with Recorder(
+        out_path, {"imported_from": os.path.basename(log_path)}, overwrite=overwrite
+    ) as rec:
         try:
-            counts = _can_messages_to_recording(reader, rec)
-        finally:
-            stop = getattr(reader, "stop", None)
-            if stop is not None:
-                stop()
+            reader = can.LogReader(log_path)
+            try:
+                counts = _can_messages_to_recording(reader, rec)
+            finally:
+                stop = getattr(reader, "stop", None)
+                if stop is not None:
+                    stop()
+        except (ValueError, TypeError, IndexError, KeyError, EOFError, OSError) as err:
+            # python-can's parsers raise these on text or bytes that are not their format
+            raise ValueError(f"{log_path}: not a CAN log python-can can read ({err})") from err
+        if counts["frames"] == 0:
+            raise ValueError(f"{log_path}: no CAN frames in it (not a CAN log?)")
         rec.write("/session", 0.0, {"event": "end", "summary": counts})
     return counts
 
@@ -104,6 +121,7 @@ def import_rosbag(
     bag_path: str | os.PathLike,
     out_path: str | os.PathLike,
     topics: Mapping[str, str] | None = None,
+    overwrite: bool = False,
 ) -> dict[str, int]:
     """Convert a ROS 1/2 bag to a ladjax MCAP recording (needs ``pip install rosbags``).
 
@@ -134,7 +152,7 @@ def import_rosbag(
     demo: list[float] | None = None
     with (
         AnyReader([Path(bag_path)], default_typestore=default_store) as reader,
-        Recorder(out_path, {"imported_from": str(bag_path)}) as rec,
+        Recorder(out_path, {"imported_from": str(bag_path)}, overwrite=overwrite) as rec,
     ):
         conns = [c for c in reader.connections if c.topic in by_topic]
         for conn, ts, raw in reader.messages(connections=conns):

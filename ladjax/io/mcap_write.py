@@ -28,6 +28,7 @@ the disk, so a power cut loses nothing before them. A file cut short either way 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import queue
@@ -81,6 +82,17 @@ class Recorder:
             loop only enqueues; ``False`` writes synchronously (deterministic tests).
         flush_interval: seconds of session time between flushes (the most a crash loses).
         chunk_size: MCAP chunk size [bytes].
+        overwrite: replace an existing ``path`` (when the new file is finished); without it
+            an existing file is refused.
+
+    The recording is written to :attr:`partial_path` (``path`` + ``.partial``, in the same
+    folder) and renamed to ``path`` by :meth:`close`, so an existing file survives until
+    the new one is complete, and a session killed before its end leaves its data, readable
+    up to the last flush, in the partial file instead of destroying anything.
+
+    Raises:
+        FileExistsError: ``path`` exists and ``overwrite`` is off, or a partial file of
+            another (interrupted) recording is in the way.
     """
 
     def __init__(
@@ -90,13 +102,23 @@ class Recorder:
         threaded: bool = False,
         flush_interval: float = 0.5,
         chunk_size: int = 256 * 1024,
+        overwrite: bool = False,
     ) -> None:
         if Writer is None:
             raise ImportError("recording needs mcap: pip install 'ladjax[io]'")
         self.path = os.fspath(path)
+        self.overwrite = bool(overwrite)
+        check_output_path(self.path, self.overwrite)
+        self.partial_path = partial_path(self.path)
         os.makedirs(os.path.dirname(os.path.abspath(self.path)), exist_ok=True)
         comp = CompressionType.ZSTD if _HAVE_ZSTD else CompressionType.NONE
-        self._file = open(self.path, "wb")
+        try:
+            self._file = open(self.partial_path, "wb" if self.overwrite else "xb")
+        except FileExistsError:
+            raise FileExistsError(
+                f"{self.partial_path}: the partial file of an interrupted recording is in the "
+                "way (read it with read_recording, then move or delete it; or overwrite it)"
+            ) from None
         self._w = Writer(self._file, chunk_size=chunk_size, compression=comp)
         self._w.start(profile=PROFILE, library="ladjax")
         self._schema = self._w.register_schema(
@@ -205,11 +227,78 @@ class Recorder:
                 os.fsync(self._file.fileno())
             finally:
                 self._file.close()
+        publish(self.partial_path, self.path, self.overwrite)
         if self._error is not None:
             raise RuntimeError(f"recording to {self.path!r} failed") from self._error
+
+    def abort(self) -> None:
+        """Stop writing and delete the partial file (an import that failed half-way): the
+        output is not created and whatever was at ``path`` stays."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._queue is not None and self._thread is not None:
+            self._queue.put(None)
+            self._thread.join()
+        with self._lock:
+            self._file.close()
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(self.partial_path)
 
     def __enter__(self) -> Recorder:
         return self
 
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def __exit__(self, exc_type, exc, tb) -> None:
+        # an exception inside the block means the recording is not what was asked for
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+
+def partial_path(path: str | os.PathLike) -> str:
+    """Where a recording to ``path`` is written until it is finished."""
+    return os.fspath(path) + ".partial"
+
+
+def check_output_path(path: str | os.PathLike, overwrite: bool = False) -> None:
+    """Refuse an output path before any work: an existing file unless ``overwrite``, a
+    directory, or a parent that is not a folder.
+
+    Raises:
+        FileExistsError: ``path`` exists and ``overwrite`` is off.
+        IsADirectoryError / NotADirectoryError: ``path`` is a folder, or its parent is a file.
+    """
+    path = os.fspath(path)
+    if os.path.isdir(path):
+        raise IsADirectoryError(f"{path}: is a folder, expected a file path")
+    parent = os.path.dirname(os.path.abspath(path))
+    while parent and not os.path.exists(parent):
+        parent = os.path.dirname(parent)
+    if parent and not os.path.isdir(parent):
+        raise NotADirectoryError(f"{path}: {parent} is not a folder")
+    if os.path.lexists(path) and not overwrite:
+        raise FileExistsError(f"{path}: exists; refusing to overwrite it")
+
+
+def publish(tmp: str, path: str, overwrite: bool) -> None:
+    """Move the finished ``tmp`` to ``path`` atomically (same folder). Without ``overwrite``
+    a file that appeared at ``path`` meanwhile is not replaced: ``tmp`` stays, and
+    :class:`FileExistsError` says where."""
+    if overwrite:
+        os.replace(tmp, path)
+        return
+    try:
+        os.link(tmp, path)  # fails if path exists, atomically
+    except FileExistsError:
+        raise FileExistsError(
+            f"{path}: appeared while recording; the recording is in {tmp}"
+        ) from None
+    except OSError:  # a file system without hard links
+        if os.path.lexists(path):
+            raise FileExistsError(
+                f"{path}: appeared while recording; the recording is in {tmp}"
+            ) from None
+        os.replace(tmp, path)
+        return
+    os.unlink(tmp)

@@ -40,6 +40,7 @@ class SimSessionConfig:
         realtime: wall-clock loops with a force-loop thread; else lockstep simulated time.
         channel: virtual CAN channel (default: a fresh unique name).
         record: MCAP output path, or ``None``.
+        overwrite: replace an existing ``record`` file (once the new one is finished).
         cycle: period of the scripted lap pattern [s].
         user_faults, demonstrator_faults: link faults for the two Falcons.
         chair_silent_after: the chair stops sending (heartbeat loss) at this time [s].
@@ -52,6 +53,7 @@ class SimSessionConfig:
     realtime: bool = False
     channel: str | None = None
     record: str | None = None
+    overwrite: bool = False
     cycle: float = 12.0
     user_faults: LinkFaults | None = None
     demonstrator_faults: LinkFaults | None = None
@@ -145,7 +147,7 @@ def build_sim_session(
             "learner_hz": cfg.runner.learner_hz,
             "backend": "sim",
         }
-        rec = Recorder(cfg.record, meta, threaded=cfg.realtime)
+        rec = Recorder(cfg.record, meta, threaded=cfg.realtime, overwrite=cfg.overwrite)
     haptics = HapticLoop(
         user,
         demo,

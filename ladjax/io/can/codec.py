@@ -219,6 +219,11 @@ class RxStats:
         dropped: frames missing by the rolling counter (counted, nothing discarded).
         bad_timestamp: a frame stamped with a non-finite time, discarded (it would make
             every later frame's age unknowable).
+        future: a frame stamped later than its arrival on a bus that shares the clock's
+            time base, discarded (it would read as alive for as long as it is ahead).
+        jump: a frame whose stamp ran ahead of the bus's newest one by more than the time
+            that passed on arrival, discarded (on a bus with a clock of its own it would
+            shift the bus's offset and make every genuine frame after it look late).
     """
 
     ok: int = 0
@@ -230,6 +235,8 @@ class RxStats:
     late: int = 0
     dropped: int = 0
     bad_timestamp: int = 0
+    future: int = 0
+    jump: int = 0
 
     @property
     def discarded(self) -> int:
@@ -270,11 +277,21 @@ class RxFilter:
         drift: how fast the offset of a bus with its own clock may rise [s/s]; 1e-3 is
             20 times the worst crystal's drift and delays detecting a stall of ``S``
             seconds by ``drift * S``.
+        max_future: how far a frame on a bus sharing the clock's time base may be stamped
+            after its arrival (clock granularity) [s]; later ones are discarded as ``future``.
+        max_jump: how far a frame's stamp may run ahead of the bus's newest accepted stamp
+            beyond the time that passed since that one arrived [s] (queueing and jitter);
+            more is a ``jump``, discarded.
+
+    A frame is judged against the newest *accepted* stamp, so one stray stamp from the
+    future is dropped and counted instead of making the genuine frames after it "late".
     """
 
     max_age: float = 0.1
     same_base_within: float = 10.0
     drift: float = 1e-3
+    max_future: float = 0.01
+    max_jump: float = 0.1
     stats: RxStats = field(default_factory=RxStats)
     offset: float | None = field(default=None, init=False)
     """Seconds added to a frame's timestamp to put it on the caller's clock (``None``
@@ -282,6 +299,7 @@ class RxFilter:
     _foreign: bool = field(default=False, init=False, repr=False)
     _t_offset: float = field(default=0.0, init=False, repr=False)
     _last: dict[int, tuple[int, bytes, float]] = field(default_factory=dict, repr=False)
+    _newest: tuple[float, float] | None = field(default=None, init=False, repr=False)
 
     def _host_time(self, stamp: float, now: float) -> float:
         lag = now - stamp
@@ -305,7 +323,19 @@ class RxFilter:
         if not math.isfinite(d.timestamp):
             self.stats.bad_timestamp += 1
             return None
-        host_t = self._host_time(float(d.timestamp), now)
+        stamp = float(d.timestamp)
+        if self.offset is not None and not self._foreign and stamp > now + self.max_future:
+            self.stats.future += 1
+            return None
+        if self._newest is not None:
+            s0, n0 = self._newest
+            if stamp - s0 > max(now - n0, 0.0) + self.max_jump:
+                self.stats.jump += 1
+                return None
+        host_t = self._host_time(stamp, now)
+        if host_t > now + self.max_future:
+            self.stats.future += 1
+            return None
         key = message.arbitration_id
         data = bytes(message.data)
         last = self._last.get(key)
@@ -325,5 +355,7 @@ class RxFilter:
             self._last[key] = (d.counter, data, last[2] if last else d.timestamp)
             return None
         self._last[key] = (d.counter, data, d.timestamp)
+        if self._newest is None or stamp >= self._newest[0]:
+            self._newest = (stamp, now)
         self.stats.ok += 1
         return d._replace(timestamp=host_t)

@@ -8,7 +8,13 @@ frame) when
 * the command it was given is older than ``command_timeout`` (default 100 ms) - the loop that
   produces commands stalled or its inputs went stale;
 * the chair's heartbeat has not been seen for ``heartbeat_timeout``;
+* the chair reports an emergency stop, its fault state (heartbeat) or its fault flag
+  (odometry);
 * :meth:`ChairLink.fault` is called (a device vanished, the operator stopped, ...).
+
+The heartbeat's liveness is judged by when it *arrived* on the host's clock, not by its
+stamp; frames stamped in the future or jumping ahead are discarded and counted by the
+receive filter (:class:`~ladjax.io.can.codec.RxFilter`).
 
 Because the check runs at the top of every tick, zero velocity goes out on the first tick
 after a timeout expires: within one control period.
@@ -32,7 +38,7 @@ class Fault(NamedTuple):
     Attributes:
         time: when it was detected [s].
         kind: ``"command_timeout"``, ``"heartbeat_lost"``, ``"device_lost"``, ``"chair_estop"``,
-            ``"operator"``, ``"fault"``.
+            ``"chair_fault"``, ``"operator"``, ``"signal"``, ``"fault"``.
         detail: a human-readable explanation.
     """
 
@@ -88,6 +94,7 @@ class ChairLink:
     _cmd_time: float | None = field(default=None, init=False, repr=False)
     _t_open: float | None = field(default=None, init=False, repr=False)
     _t_chair_hb: float | None = field(default=None, init=False, repr=False)
+    _chair_fault: str | None = field(default=None, init=False, repr=False)
     _t_host_hb: float = field(default=-np.inf, init=False, repr=False)
     _counters: dict[str, int] = field(default_factory=dict, init=False, repr=False)
     last_sent: np.ndarray = field(default_factory=lambda: np.zeros(2), init=False)
@@ -145,7 +152,9 @@ class ChairLink:
                 continue
             out.append(d)
             if d.name == "ChairHeartbeat":
-                self._t_chair_hb = d.timestamp
+                self._t_chair_hb = now  # alive as of its arrival, whatever its stamp
+                if round(d.signals["ChairHB_State"]) == NODE_STATES["fault"]:
+                    self._chair_fault = "the chair reports its fault state (heartbeat)"
             elif d.name == "Odometry":
                 s = d.signals
                 self.odometry = Odometry(
@@ -155,6 +164,8 @@ class ChairLink:
                     bool(s["Odom_WatchdogStop"]),
                     bool(s["Odom_Fault"]),
                 )
+                if self.odometry.fault:
+                    self._chair_fault = "the chair reports a fault (odometry fault flag)"
         return out
 
     def tick(self) -> np.ndarray:
@@ -179,6 +190,8 @@ class ChairLink:
                 )
             if not self.faults and self.odometry is not None and self.odometry.estop:
                 self.fault("chair_estop", "the chair reports an emergency stop")
+            if not self.faults and self._chair_fault is not None:
+                self.fault("chair_fault", self._chair_fault)
         if now - self._t_host_hb >= self.heartbeat_period:
             self._t_host_hb = now
             state = NODE_STATES["fault"] if self.faults else NODE_STATES["ok"]
