@@ -113,9 +113,9 @@ def test_property_random_samples_never_leave_a_non_finite_state(samples):
 
 def test_item5_train_reports_skipped_samples_and_fails_when_nothing_valid(tmp_path):
     demo, _ = data.assistance_task(120, seed=0)
-    a = np.array(demo.label.a)
-    a[50] = [1e10, 0.0]
-    bad = demo.__class__(**{**demo.__dict__, "label": demo.label._replace(a=a)})
+    a, h = np.array(demo.label.a), np.array(demo.label.h)
+    a[50], h[50] = [1e10, 0.0], True
+    bad = demo.__class__(**{**demo.__dict__, "label": demo.label._replace(a=a, h=h)})
     data.save_demonstrations(tmp_path / "one_bad.npz", bad)
     res = CliRunner().invoke(
         main,

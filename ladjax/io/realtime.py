@@ -1,16 +1,19 @@
 """Real-time helpers of the live loops: thread priorities, a garbage-collector monitor,
-latency statistics, and a warm-up that compiles every branch of a step before the session.
+latency statistics, a warm-up that compiles every branch of a step before the session, and
+the termination signals turned into the Ctrl-C safe stop.
 """
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import os
+import signal
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import jax
 import numpy as np
@@ -218,3 +221,84 @@ class LatencyStats:
             "late_outputs": self.late_outputs,
             "period_ms": self.period * 1e3,
         }
+
+
+class StopSignal(KeyboardInterrupt):
+    """A termination signal (``SIGTERM``, ``SIGHUP``) arrived: stop as on Ctrl-C.
+
+    A :class:`KeyboardInterrupt`, so every path that stops the chair, records the fault and
+    finishes the recording on Ctrl-C takes it too.
+
+    Attributes:
+        signum: the signal's number (a command exits with ``128 + signum``).
+    """
+
+    def __init__(self, signum: int) -> None:
+        self.signum = int(signum)
+        self.name = signal.Signals(self.signum).name
+        super().__init__(self.name)
+
+
+class _Signals:
+    """Process-wide state of :func:`safe_stop_signals` (signals reach the main thread only)."""
+
+    depth = 0
+    previous: ClassVar[dict[int, Any]] = {}
+    received: int | None = None
+    raised = False
+    deferred = 0
+
+    @classmethod
+    def handler(cls, signum: int, frame: Any) -> None:
+        if cls.received is None:
+            cls.received = signum
+        if cls.raised or cls.deferred:
+            return  # one stop at a time; a stop being finished is not interrupted
+        cls.raised = True
+        raise StopSignal(signum)
+
+
+STOP_SIGNALS = tuple(
+    getattr(signal, name) for name in ("SIGTERM", "SIGHUP") if hasattr(signal, name)
+)
+
+
+@contextlib.contextmanager
+def safe_stop_signals() -> Iterator[None]:
+    """While inside, ``SIGTERM`` and ``SIGHUP`` raise :class:`StopSignal` in the main thread,
+    once: the live loops then stop the chair (e-stop and zero velocity first), record the
+    fault and finish the recording, as for Ctrl-C. Further signals during that stop are
+    ignored. Nests; the previous handlers come back on leaving the outermost. Outside the
+    main thread it does nothing (Python delivers signals to the main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    if _Signals.depth == 0:
+        _Signals.received, _Signals.raised, _Signals.deferred = None, False, 0
+        _Signals.previous = {}
+        for sig in STOP_SIGNALS:
+            with contextlib.suppress(ValueError, OSError):
+                _Signals.previous[sig] = signal.signal(sig, _Signals.handler)
+    _Signals.depth += 1
+    try:
+        yield
+    finally:
+        _Signals.depth -= 1
+        if _Signals.depth == 0:
+            for sig, old in _Signals.previous.items():
+                signal.signal(sig, old)
+            _Signals.previous = {}
+
+
+@contextlib.contextmanager
+def signals_deferred() -> Iterator[None]:
+    """Inside :func:`safe_stop_signals`: a stop signal arriving in this block (a clean
+    shutdown that must finish) is held and raised as :class:`StopSignal` at its end."""
+    _Signals.deferred += 1
+    try:
+        yield
+    finally:
+        _Signals.deferred -= 1
+    if not _Signals.deferred and _Signals.received is not None and not _Signals.raised:
+        _Signals.raised = True
+        raise StopSignal(_Signals.received)

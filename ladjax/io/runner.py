@@ -59,9 +59,11 @@ from ladjax.io.realtime import (
     GCMonitor,
     LatencyStats,
     StepFn,
+    StopSignal,
     exercise_step,
     restore_priority,
     restore_process_threads,
+    safe_stop_signals,
     set_process_threads_priority,
     set_realtime_priority,
 )
@@ -76,6 +78,7 @@ __all__ = [
     "Runner",
     "RunnerConfig",
     "StepFn",
+    "StopSignal",
     "exercise_step",
     "lad_model",
     "output_field",
@@ -512,6 +515,8 @@ class Runner:
         try:
             if self.link.faulted:
                 self.link.close(repeats=1)  # zero velocity and an e-stop again
+            elif isinstance(err, StopSignal):
+                self.link.fault("signal", f"session stopped by {err.name}")
             else:
                 self.link.fault("fault", f"control loop stopped by {err!r}")
         except Exception as stop_err:  # the chair's host-heartbeat watchdog stops it
@@ -726,14 +731,28 @@ class Runner:
 
     def run_lockstep(self, duration: float, device_hz: float | None = None) -> None:
         """Simulated time: per control tick, advance a :class:`ManualClock` through the force
-        loop's ticks, then run the control tick. Deterministic; as fast as the CPU allows."""
+        loop's ticks, then run the control tick. Deterministic; as fast as the CPU allows.
+        ``SIGTERM``/``SIGHUP`` stop it as Ctrl-C does
+        (:func:`~ladjax.io.realtime.safe_stop_signals`).
+        """
+        with safe_stop_signals():
+            self._run_lockstep(duration, device_hz)
+
+    def _warmup_or_stop(self, *args) -> None:
+        try:
+            self.warmup(*args)
+        except BaseException as err:  # Ctrl-C or a signal during the warm-up: stop safely
+            self._emergency_stop(err)
+            raise
+
+    def _run_lockstep(self, duration: float, device_hz: float | None) -> None:
         if not isinstance(self.clock, ManualClock):
             raise TypeError("run_lockstep needs a ManualClock")
         dev_hz = self.haptics.rate_hz if device_hz is None else device_hz
         n_sub = max(round(dev_hz / self.config.control_hz), 1)
         period = 1.0 / self.config.control_hz
         n = round(duration * self.config.control_hz)
-        self.warmup()
+        self._warmup_or_stop()
         t0 = self.clock.now()
         try:
             with self.gc:
@@ -751,10 +770,17 @@ class Runner:
     def run_realtime(
         self, duration: float, should_stop: Callable[[], bool] = lambda: False
     ) -> None:
-        """Wall-clock time: the force loop on its own thread, the control loop here."""
+        """Wall-clock time: the force loop on its own thread, the control loop here.
+        ``SIGTERM``/``SIGHUP`` stop it as Ctrl-C does
+        (:func:`~ladjax.io.realtime.safe_stop_signals`).
+        """
+        with safe_stop_signals():
+            self._run_realtime(duration, should_stop)
+
+    def _run_realtime(self, duration: float, should_stop: Callable[[], bool]) -> None:
         cfg = self.config
         period = 1.0 / cfg.control_hz
-        self.warmup(cfg.warmup_steps)
+        self._warmup_or_stop(cfg.warmup_steps)
         self.realtime = True
         # the default 5 ms GIL switch interval would let one loop hold up the other for
         # half a control period

@@ -20,6 +20,7 @@ from ladjax.io.clock import Clock, ManualClock, MonotonicClock
 from ladjax.io.falcon import FalconDevice, FtdiTransport, LinkFaults, ScriptedHand, SimFirmware
 from ladjax.io.haptics import CommandMap, PairedControllers
 from ladjax.io.mcap_write import Recorder
+from ladjax.io.realtime import safe_stop_signals, signals_deferred
 from ladjax.io.runner import HapticLoop, Runner, RunnerConfig
 from ladjax.policy import LADModel
 
@@ -185,18 +186,20 @@ def run_sim_session(
     ``step`` and ``state`` as in :func:`build_sim_session` (default: an untrained Table 1
     LAD model); the learned state is ``runner.state``."""
     runner, chair = build_sim_session(cfg, step, state, clock)
-    try:
-        if cfg.realtime:
-            runner.run_realtime(cfg.duration)
-        else:
-            runner.run_lockstep(cfg.duration)
-    finally:
+    with safe_stop_signals():  # SIGTERM/SIGHUP: the Ctrl-C path, the file finished
         try:
-            summary = runner.close()
-            chair.tick()
+            if cfg.realtime:
+                runner.run_realtime(cfg.duration)
+            else:
+                runner.run_lockstep(cfg.duration)
         finally:
-            for bus in (runner.link.bus, chair.bus):
-                bus.shutdown()
+            with signals_deferred():
+                try:
+                    summary = runner.close()
+                    chair.tick()
+                finally:
+                    for bus in (runner.link.bus, chair.bus):
+                        bus.shutdown()
     summary["chair"] = {
         "pose": chair.pose.tolist(),
         "velocity": chair.velocity.tolist(),

@@ -119,6 +119,15 @@ class LADConfig:
             takeovers off mid-turn, while ``0.7`` kept them and stopped the early takeovers
             at the end of a left turn (``ladjax reproduce`` sets it from the demonstrations,
             :func:`ladjax.experiments.reproduce.calibrate_gate`; README, Results).
+        max_speed: physical bound on every linear velocity the model sees [m/s]: the chair's
+            measured ``v_x``, the user's ``u_x`` and the demonstrated ``a_x`` (5 m/s is
+            beyond any powered wheelchair; a reading past it is a fault, not data).
+        max_turn_rate: the same bound on every angular velocity [rad/s].
+        max_range: physical bound on a laser range [m] (readings must lie in
+            ``[0, max_range]``; no return reads the sensor's maximum range).
+
+    An observation outside the bounds is held and counted (``n_invalid``) as a non-finite
+    one is; a demonstrated action outside them is not learned from.
     """
 
     capacity: int = 50
@@ -138,6 +147,9 @@ class LADConfig:
     pack_experts: bool | None = None
     rate_hz: float = 10.0
     assist_max_var: float | None = None
+    max_speed: float = 5.0
+    max_turn_rate: float = 10.0
+    max_range: float = 100.0
 
     def __post_init__(self):
         for name in ("with_assistant", "adapt"):
@@ -150,6 +162,16 @@ class LADConfig:
                 raise ValueError(f"{name}: expected a positive int, got {v!r}")
         if not isinstance(self.when, ExpertDefaults) or not isinstance(self.how, ExpertDefaults):
             raise TypeError("when, how: expected ladjax.policy.ExpertDefaults")
+        if not isinstance(self.sngd, SNGD):
+            raise TypeError(
+                f"sngd: expected ladjax.sogp.SNGD (its settings), got {type(self.sngd).__name__}"
+            )
+        for name, units in (("max_speed", "m/s"), ("max_turn_rate", "rad/s"), ("max_range", "m")):
+            v = getattr(self, name)
+            if not isinstance(v, int | float | np.floating | np.integer) or isinstance(v, bool):
+                raise TypeError(f"{name}: expected a number [{units}], got {v!r}")
+            if not np.isfinite(v) or v <= 0:
+                raise ValueError(f"{name}: expected a finite bound > 0 [{units}], got {v!r}")
         if not np.isfinite(self.rho) or self.rho <= 0:
             raise ValueError(f"rho: must be finite and > 0 (sigma_rho^2), got {self.rho!r}")
         if not 0.0 <= self.w_h < 1.0:

@@ -13,9 +13,10 @@ The assistive command is the regressor's mean; otherwise the user's command pass
 A command that is not finite is replaced by zero velocity (the chair stops).
 
 Learning: the classifier learns from every labelled sample (target ``+1`` if ``h`` else
-``-1``), the regressor only when ``h = 1`` (target ``a``). A non-finite observation is held
-by the window buffer and *not* learned from; a non-finite label is skipped by the experts.
-Both are counted.
+``-1``), the regressor only when ``h = 1`` (target ``a``). A non-finite observation, or one
+outside the config's physical bounds (:mod:`ladjax.policy.bounds`), is held by the window
+buffer and *not* learned from; such a label is skipped by the experts, and so is a sample
+whose update would leave an expert non-finite. All are counted.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ from ladjax.data.types import Label, Observation, features
 from ladjax.data.validate import validate_label, validate_observation
 from ladjax.data.window import WindowState, window_init, window_push
 from ladjax.mixture import MixtureState
+from ladjax.policy.bounds import action_in_bounds, features_in_bounds
 from ladjax.policy.config import LADConfig, LADParams
 from ladjax.policy.experts import mixtures
 
@@ -218,6 +220,8 @@ def step(
     obs = _check_obs(config, obs)
     dtype = state.w_h.dtype
     u = features(obs).astype(dtype)
+    # an impossible reading is held like a non-finite one (and counted in n_invalid)
+    u = jnp.where(features_in_bounds(config, u), u, jnp.nan)
     window, win = window_push(state.window, u)
     x = win.window
 
@@ -247,6 +251,7 @@ def step(
         h_ok = jnp.isfinite(h_raw) if jnp.issubdtype(h_raw.dtype, jnp.floating) else True
         h = h_raw > 0
         a = label.a.astype(dtype)
+        a = jnp.where(action_in_bounds(config, a), a, jnp.nan)  # an impossible action: skipped
         a_ok = jnp.all(jnp.isfinite(a))
         # A held (non-finite) input is not learned from: a NaN target makes the experts skip.
         y = jnp.where(win.valid & h_ok, jnp.where(h, 1.0, -1.0), jnp.nan).astype(dtype)

@@ -19,6 +19,7 @@ from jax.scipy.special import log_ndtr
 
 from ladjax.kernels import amplitude
 from ladjax.sogp.config import SOGPConfig, SOGPParams
+from ladjax.sogp.floors import noise_variance
 from ladjax.sogp.likelihoods import gaussian_log_density
 from ladjax.sogp.rebuild import rebuild
 from ladjax.sogp.state import SOGPState, active_mask
@@ -60,4 +61,4 @@ def log_predictive_and_kernel(
     # k^T C k with C = W^T (cov - I) W held fixed
     s2 = kss + w @ (cov @ w) - w @ w
     s2 = jnp.maximum(s2, jnp.finfo(s2.dtype).eps * kss)
-    return _log_density(config, w @ mean, s2, jnp.exp(params.log_noise), y), k
+    return _log_density(config, w @ mean, s2, noise_variance(params.log_noise), y), k

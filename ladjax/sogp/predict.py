@@ -6,6 +6,7 @@ import jax.numpy as jnp
 
 from ladjax.kernels import amplitude
 from ladjax.sogp.config import SOGPConfig
+from ladjax.sogp.floors import noise_variance
 from ladjax.sogp.likelihoods import probit_probability
 from ladjax.sogp.state import Prediction, SOGPState
 from ladjax.sogp.update import check_window, kernel_vector
@@ -26,7 +27,7 @@ def predict(config: SOGPConfig, state: SOGPState, x, *, k=None) -> Prediction:
     w = state.inv_sqrt @ k
     gamma = jnp.maximum(kss - w @ w, 0.0)
     var = jnp.maximum(gamma + w @ (state.cov @ w), jnp.finfo(kss.dtype).eps * kss)
-    return Prediction(mean=w @ state.mean, var=var, noise=jnp.exp(state.params.log_noise))
+    return Prediction(mean=w @ state.mean, var=var, noise=noise_variance(state.params.log_noise))
 
 
 def probability(pred: Prediction):

@@ -21,8 +21,10 @@ import jax
 import jax.numpy as jnp
 from jax.scipy.linalg import cho_solve, solve_triangular
 
+from ladjax.kernels import amplitude
 from ladjax.sogp import skinny
 from ladjax.sogp.config import SOGPConfig, SOGPParams
+from ladjax.sogp.floors import jitter, noise_variance
 from ladjax.sogp.state import SOGPState, active_mask, init
 from ladjax.sogp.update import _assimilate, _posterior, qc_diagonal
 
@@ -41,13 +43,17 @@ def _new_prior(config: SOGPConfig, state: SOGPState, params: SOGPParams):
     a = active_mask(state)
     gram = bv_gram(config, state, params)
     eye = jnp.eye(a.shape[0], dtype=state.mean.dtype)
-    return a[:, None] & a[None, :], eye, gram, jnp.linalg.cholesky(gram)
+    # float32: a relative jitter on the active diagonal keeps the factorisation finite
+    rel = jitter(eye.dtype)
+    lift = jnp.where(a, rel * amplitude(params.kernel), 0.0) * eye if rel else 0.0
+    chol = jnp.linalg.cholesky(gram + lift)
+    return a[:, None] & a[None, :], eye, gram, chol
 
 
 def _rebuild_regression(config: SOGPConfig, state: SOGPState, params: SOGPParams) -> SOGPState:
     both, eye, gram, chol = _new_prior(config, state, params)
     l0 = jnp.where(both, chol, 0.0)
-    noise = jnp.exp(params.log_noise)
+    noise = noise_variance(params.log_noise)
     system = jnp.linalg.cholesky(l0.T @ l0 + noise * eye)
     mean = cho_solve((system, True), skinny.tmatmul(l0, state.targets))
     cov = noise * cho_solve((system, True), eye)

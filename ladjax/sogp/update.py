@@ -30,6 +30,7 @@ from ladjax.data.validate import check_array
 from ladjax.kernels import amplitude
 from ladjax.sogp import skinny
 from ladjax.sogp.config import SOGPConfig
+from ladjax.sogp.floors import noise_variance
 from ladjax.sogp.likelihoods import gaussian_coefficients, probit_coefficients
 from ladjax.sogp.state import SOGPState, UpdateInfo, active_mask
 
@@ -256,7 +257,7 @@ def _assimilate(
     ``q = r = 0`` and nothing changes."""
     dtype = post.mean.dtype
     u = jnp.finfo(dtype).eps
-    noise = jnp.exp(params.log_noise)
+    noise = noise_variance(params.log_noise)
     kss = amplitude(params.kernel)
     w = post.inv_sqrt @ k
     gamma = jnp.maximum(kss - w @ w, 0.0)
@@ -391,8 +392,19 @@ def update(
         new = new._replace(**post._asdict())
     deleted = jnp.where(over, freed, -1)
     new = new._replace(n_deleted=state.n_deleted + over.astype(jnp.int32))
+    # A finite sample whose update would still leave a non-finite posterior (an absurd
+    # target, a float32 overflow) is skipped and counted like a non-finite one: the model
+    # is never poisoned.
+    finite = (
+        jnp.all(jnp.isfinite(new.mean))
+        & jnp.all(jnp.isfinite(new.cov))
+        & jnp.all(jnp.isfinite(new.inv_sqrt))
+        & jnp.all(jnp.isfinite(new.qc_diag))
+    )
+    new = jax.tree_util.tree_map(lambda n, o: jnp.where(finite, n, o), new, state)
+    skipped = ~ok | ~finite
     new = new._replace(
         n_seen=state.n_seen + 1,
-        n_skipped=state.n_skipped + (~ok).astype(jnp.int32),
+        n_skipped=state.n_skipped + skipped.astype(jnp.int32),
     )
-    return new, info._replace(deleted=deleted)
+    return new, info._replace(deleted=jnp.where(finite, deleted, -1), skipped=skipped)
