@@ -8,14 +8,39 @@ import os
 import click
 from tqdm.auto import tqdm
 
+from ladjax.commands._paths import nonnegative_finite
 from ladjax.experiments.demo import DemoConfig, run_demo
 
 
 @click.command(name="demo")
-@click.option("--steps", default=20_000, show_default=True, help="Samples in the stream.")
-@click.option("--capacity", default=50, show_default=True, help="Basis vectors of the GP.")
-@click.option("--tau", default=10, show_default=True, help="Window length (samples).")
-@click.option("--eps", default=1e-4, show_default=True, help="Relative novelty threshold.")
+@click.option(
+    "--steps",
+    default=20_000,
+    show_default=True,
+    type=click.IntRange(min=1),
+    help="Samples in the stream.",
+)
+@click.option(
+    "--capacity",
+    default=50,
+    show_default=True,
+    type=click.IntRange(min=1),
+    help="Basis vectors of the GP.",
+)
+@click.option(
+    "--tau",
+    default=10,
+    show_default=True,
+    type=click.IntRange(min=1),
+    help="Window length (samples).",
+)
+@click.option(
+    "--eps",
+    default=1e-4,
+    show_default=True,
+    callback=nonnegative_finite,
+    help="Relative novelty threshold.",
+)
 @click.option(
     "--dtype", type=click.Choice(["float32", "float64"]), default="float32", show_default=True
 )

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import click
 
+from ladjax.commands._paths import check_output
 from ladjax.commands.run import _report, run_session, session_options
 
 
@@ -28,22 +29,31 @@ from ladjax.commands.run import _report, run_session, session_options
 def command(out, from_can_log, from_rosbag, **options):
     """Record a demonstration session (simulated devices; the LAD model learns from the
     demonstrator) to an MCAP file, or import a log."""
-    from ladjax.io import record as rec
+    from ladjax.io.importers import import_can_log, import_rosbag
 
     if from_can_log and from_rosbag:
         raise click.UsageError("give at most one of --from-can-log and --from-rosbag")
-    if from_can_log:
-        counts = rec.import_can_log(from_can_log, out)
-        click.echo(f"imported {counts['frames']} frames ({counts['accepted']} valid) to {out}")
-        return
-    if from_rosbag:
+    force = options["force"]
+    check_output(out, force, "--out")
+    if from_can_log or from_rosbag:
+        # the output is created only when the whole log was read: a failure leaves
+        # whatever was at --out as it was
         try:
-            counts = rec.import_rosbag(from_rosbag, out)
-        except ImportError as err:
+            if from_can_log:
+                counts = import_can_log(from_can_log, out, overwrite=force)
+            else:
+                counts = import_rosbag(from_rosbag, out, overwrite=force)
+        except (ImportError, OSError, ValueError) as err:
             raise click.ClickException(str(err)) from err
-        click.echo(f"imported {counts} messages to {out}")
+        except Exception as err:  # a parser's own error on a file it cannot read
+            name = from_can_log or from_rosbag
+            raise click.ClickException(f"{name}: cannot be imported: {err!r}") from err
+        if from_can_log:
+            click.echo(f"imported {counts['frames']} frames ({counts['accepted']} valid) to {out}")
+        else:
+            click.echo(f"imported {counts} messages to {out}")
         return
-    summary = run_session("demonstrate", out, **options)
+    summary = run_session("demonstrate", out, record_hint="--out", **options)
     click.echo(_report(summary))
     click.echo(f"recorded to {out}")
     if summary.get("saved_model"):

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import click
 
+from ladjax.commands._paths import check_output, force_option
+
 
 @click.command("replay")
 @click.argument("recording", type=click.Path(exists=True, dir_okay=False))
@@ -35,20 +37,35 @@ import click
     show_default=True,
     help="What to compile: the learner's samples or raw streams.",
 )
-def command(recording, model_path, save_path, npz, source):
+@click.option(
+    "--allow-loss",
+    is_flag=True,
+    help="Replay what is readable of a damaged recording (exit 0); without it a recording "
+    "that lost anything (damaged chunks, undecodable messages) fails with status 1.",
+)
+@force_option
+def command(recording, model_path, save_path, npz, source, allow_loss, force):
     """Replay RECORDING's learner inputs through the same jitted LAD step (the recorded
     config) and compare the state with the recorded digests, bitwise."""
     from ladjax.data.demonstration import save_demonstrations
-    from ladjax.io.record import (
-        compile_demonstration,
-        read_recording,
-        recorded_model,
-        replay,
-        state_digest,
-    )
+    from ladjax.io.compile import compile_demonstration
+    from ladjax.io.digest import state_digest
+    from ladjax.io.mcap_read import read_recording
+    from ladjax.io.replay import recorded_model, replay
     from ladjax.policy import count_experts, load_model, save_model
 
-    rec = read_recording(recording)
+    check_output(save_path, force, "--save-model")
+    check_output(npz, force, "--npz")
+    try:
+        rec = read_recording(recording)
+    except (OSError, ValueError) as err:
+        raise click.ClickException(str(err)) from err
+    if rec.damaged:
+        if not allow_loss:
+            raise click.ClickException(
+                rec.loss_report() + "; pass --allow-loss to replay what is left"
+            )
+        click.echo(f"warning: {rec.loss_report()}", err=True)
     click.echo(
         f"{recording}: {sum(len(v) for v in rec.topics.values())} messages on "
         f"{len(rec.topics)} topics" + (" (truncated: read up to the cut)" if rec.truncated else "")
@@ -74,7 +91,13 @@ def command(recording, model_path, save_path, npz, source):
             model, state = recorded_model(rec, state)
         except ValueError as err:
             raise click.ClickException(str(err)) from err
-        res = replay(rec, model.step, state)
+        try:
+            res = replay(rec, model.step, state)
+        except (KeyError, TypeError, ValueError) as err:
+            raise click.ClickException(
+                f"{recording}: a /learner/step message cannot be replayed ({err!r}): the "
+                "recording is damaged or not from ladjax"
+            ) from err
         status = (
             "bitwise identical"
             if res.first_mismatch is None
@@ -103,6 +126,9 @@ def command(recording, model_path, save_path, npz, source):
     elif save_path or model_path:
         raise click.ClickException(f"{recording}: no LAD session to replay")
     if npz:
-        demo = compile_demonstration(rec, source=source)
+        try:
+            demo = compile_demonstration(rec, source=source)
+        except (KeyError, TypeError, ValueError) as err:
+            raise click.ClickException(f"{recording}: cannot be compiled: {err}") from err
         save_demonstrations(npz, demo)
         click.echo(f"compiled {int(demo.mask.sum())} of {demo.n_steps} steps to {npz}")

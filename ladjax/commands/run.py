@@ -4,8 +4,11 @@ with a short report; it can start from a saved model and save the learned one.""
 from __future__ import annotations
 
 import json
+import sys
 
 import click
+
+from ladjax.commands._paths import check_output, force_option, positive_finite
 
 
 def _ms(d: dict, key: str) -> str:
@@ -89,6 +92,7 @@ def session_options(f):
                 type=float,
                 default=60.0,
                 show_default=True,
+                callback=positive_finite,
                 help="Session length [s].",
             ),
             click.option(
@@ -108,13 +112,13 @@ def session_options(f):
             ),
             click.option(
                 "--k-max",
-                type=int,
+                type=click.IntRange(min=1),
                 default=None,
                 help="Experts per mixture of a new model [default: 50, Table 1].",
             ),
             click.option(
                 "--capacity",
-                type=int,
+                type=click.IntRange(min=1),
                 default=None,
                 help="Basis vectors per expert of a new model [default: 50, Table 1].",
             ),
@@ -144,6 +148,7 @@ def session_options(f):
                 help="With --realtime: SCHED_FIFO priority of the loops (Linux, needs "
                 "CAP_SYS_NICE or an rtprio limit).",
             ),
+            force_option,
             click.option(
                 "--limited/--no-limited",
                 default=True,
@@ -198,7 +203,7 @@ def build_model(model_path, k_max, capacity, adapt, overrides=()):
     changes.update({k: v for k, v in options.items() if v is not None})
     try:
         config = LADConfig().replace(**changes)
-    except (TypeError, ValueError) as err:
+    except (TypeError, ValueError, AttributeError) as err:
         field = str(err).partition(":")[0]
         hint = "--set"
         if options.get(field) is not None:
@@ -223,13 +228,20 @@ def run_session(
     realtime=False,
     rt_priority=None,
     limited=True,
+    force=False,
+    record_hint="--record",
 ):
-    """Run one simulated session around the LAD step; returns its summary."""
+    """Run one simulated session around the LAD step; returns its summary. Every output
+    path is checked first; ``SIGTERM``/``SIGHUP`` stop the session safely (the chair
+    stopped, the fault recorded, the file finished) and exit with ``128 + signal``."""
+    from ladjax.io.realtime import StopSignal
     from ladjax.io.runner import RunnerConfig
     from ladjax.io.session import SimSessionConfig, run_sim_session
 
     if rt_priority is not None and not realtime:
         raise click.UsageError("--rt-priority needs --realtime")
+    check_output(save_path, force, "--save-model")
+    check_output(record, force, record_hint)
     model, state = build_model(model_path, k_max, capacity, adapt, overrides)
     cfg = SimSessionConfig(
         duration=duration,
@@ -237,9 +249,17 @@ def run_session(
         limited=limited,
         realtime=realtime,
         record=record,
+        overwrite=force,
         runner=RunnerConfig(mode=mode, rt_priority=rt_priority),
     )
-    summary, runner, _ = run_sim_session(cfg, step=model, state=state)
+    try:
+        summary, runner, _ = run_sim_session(cfg, step=model, state=state)
+    except StopSignal as stop:
+        done = f"; the recording is in {record}" if record else ""
+        click.echo(f"stopped by {stop.name}: the chair was stopped{done}", err=True)
+        sys.exit(128 + stop.signum)
+    except (OSError, ValueError) as err:  # e.g. a partial file of an interrupted session
+        raise click.ClickException(str(err)) from err
     if save_path:
         runner.save_model(save_path)
         summary["saved_model"] = save_path

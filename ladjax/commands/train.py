@@ -6,7 +6,10 @@ import json
 import math
 
 import click
+import numpy as np
 from tqdm.auto import tqdm
+
+from ladjax.commands._paths import check_output, force_option
 
 
 def _fmt(x: float, spec: str = ".3f") -> str:
@@ -60,7 +63,8 @@ def _row(name: str, s: dict) -> str:
     help="How-to-Help initial user length-scale [Table 1: 0.1; `ladjax reproduce` uses 1.0].",
 )
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), help="Write the scores.")
-def command(demos, test_paths, model_path, out_path, k_max, capacity, how_l_user, json_path):
+@force_option
+def command(demos, test_paths, model_path, out_path, k_max, capacity, how_l_user, json_path, force):
     """Replay DEMOS (.npz demonstration arrays or .mcap recordings, in order) through one LAD
     model, predicting each step before learning it, then save the model.
 
@@ -68,8 +72,6 @@ def command(demos, test_paths, model_path, out_path, k_max, capacity, how_l_user
     steps, % of steps with help, AUC of p(h), RMSE of the action over h = 1 steps
     (linear m/s, angular rad/s), and the assist decision's precision and recall.
     """
-    from pathlib import Path
-
     import jax.numpy as jnp
 
     from ladjax.experiments.reproduce import to_jsonable
@@ -77,8 +79,7 @@ def command(demos, test_paths, model_path, out_path, k_max, capacity, how_l_user
     from ladjax.policy import LADConfig, config_to_dict, init, load_model, save_model
 
     for opt, path in (("--output", out_path), ("--json", json_path)):
-        if path is not None and not Path(path).resolve().parent.is_dir():
-            raise click.BadParameter(f"{path}: no such folder", param_hint=opt)
+        check_output(path, force, opt)
     if model_path is not None and (k_max or capacity or how_l_user):
         raise click.UsageError("--k-max, --capacity and --how-l-user apply to a fresh model")
     cfg = state = None
@@ -120,11 +121,25 @@ def command(demos, test_paths, model_path, out_path, k_max, capacity, how_l_user
     except ValueError as err:
         raise click.ClickException(str(err)) from err
     total = len(train_demos) + len(test_demos)
+    before = int(state.n_labelled)
     with tqdm(total=total, unit="demo", desc="train", dynamic_ncols=True) as bar:
         try:
             state, report = train(cfg, state, train_demos, test_demos, progress=bar.update)
         except ValueError as err:
             raise click.ClickException(str(err)) from err
+    held, unlearned = skipped_samples(cfg, train_demos)
+    n = sum(int(np.sum(d.mask)) for d in train_demos)
+    if held or unlearned:
+        click.echo(
+            f"skipped {held + unlearned} of {n} samples: {held} observations non-finite or "
+            f"outside the physical bounds (held, not learned), {unlearned} demonstrated "
+            "actions non-finite or outside them (not learned)"
+        )
+    if int(state.n_labelled) == before:
+        raise click.ClickException(
+            f"nothing valid was learned: all {n} samples were skipped (non-finite or outside "
+            "the physical bounds); no model saved"
+        )
     save_model(out_path, cfg, state)
     head = (
         f"  {'demonstration':<28} {'steps':>6} {'help %':>6} {'AUC':>6} "
@@ -150,3 +165,23 @@ def command(demos, test_paths, model_path, out_path, k_max, capacity, how_l_user
             doc = {"config": config_to_dict(cfg), "train_files": train_names, **report}
             json.dump(to_jsonable({**doc, "test_files": test_names}), f, indent=1)
         click.echo(f"wrote {json_path}")
+
+
+def skipped_samples(config, demos) -> tuple[int, int]:
+    """``(held observations, unlearned actions)`` over ``demos``' real steps: observations
+    that are non-finite or outside ``config``'s physical bounds (the step holds them), and
+    demonstrated actions of help steps (``h = 1``) with a valid observation that are (the
+    step does not learn them). The same checks as the step's
+    (:mod:`ladjax.policy.bounds`)."""
+    from ladjax.data.types import features
+    from ladjax.policy.bounds import action_in_bounds, features_in_bounds
+
+    held = unlearned = 0
+    for d in demos:
+        mask = np.asarray(d.mask, bool)
+        ok = np.asarray(features_in_bounds(config, features(d.observation).astype(np.float32)))
+        a_ok = np.asarray(action_in_bounds(config, np.asarray(d.label.a, np.float32)))
+        h = np.asarray(d.label.h, bool)
+        held += int(np.sum(mask & ~ok))
+        unlearned += int(np.sum(mask & ok & h & ~a_ok))
+    return held, unlearned

@@ -103,15 +103,24 @@ def save_model(path: str | os.PathLike, config: LADConfig, state: LADState) -> N
     write_npz(path, header, arrays)
 
 
-def load_model(path: str | os.PathLike) -> tuple[LADConfig, LADState]:
+MAX_BYTES = 4 * 2**30
+"""Default limit on the state a model file may imply [bytes] (Table 1's is about 12 MB)."""
+
+
+def load_model(path: str | os.PathLike, max_bytes: int = MAX_BYTES) -> tuple[LADConfig, LADState]:
     """Read a model written by :func:`save_model`: ``(config, state)``.
+
+    The header's config gives the state's structure through :func:`jax.eval_shape`, checked
+    against ``max_bytes`` and against the file's arrays before anything is allocated; a leaf
+    holding NaN or inf is refused (such a model would never assist nor learn).
 
     Raises:
         FileNotFoundError: if the file does not exist.
         ValueError: if the file is truncated, not a ladjax model, of a newer format version,
             or its arrays do not match the structure its config implies (the message names
-            the first mismatching leaf), or an expert's BV count disagrees with its active
-            slots or exceeds the capacity.
+            the first mismatching leaf), a leaf is not finite, the implied state exceeds
+            ``max_bytes``, or an expert's BV count disagrees with its active slots or exceeds
+            the capacity.
     """
     path = os.fspath(path)
     header, data = read_npz(path, FORMAT, FORMAT_VERSION, "model")
@@ -128,21 +137,36 @@ def load_model(path: str | os.PathLike) -> tuple[LADConfig, LADState]:
     except (KeyError, TypeError) as err:
         raise ValueError(f"{path}: the model's dtype cannot be read: {err!r}") from err
     # Files name the experts' arrays leaf by leaf (the unpacked view), whatever the storage.
-    template = unstacked(init(config, config.params(dtype)))
+    # The structure comes from the header's config through eval_shape: nothing is allocated
+    # before the shapes are known to be within limits and to match the file's arrays.
+    template = jax.eval_shape(lambda p: unstacked(init(config, p)), config.params(dtype))
     flat, treedef = jax.tree_util.tree_flatten_with_path(template)
+    size = sum(int(np.prod(ref.shape)) * np.dtype(ref.dtype).itemsize for _, ref in flat)
+    if size > max_bytes:
+        raise ValueError(
+            f"{path}: the header's config (capacity {config.capacity}, k_max {config.k_max}, "
+            f"tau {config.tau}) implies a {size / 2**30:.1f} GiB state, over the "
+            f"{max_bytes / 2**30:.1f} GiB limit (max_bytes); the file is not a sane model"
+        )
     leaves = []
     for key_path, ref in flat:
-        if _derived(key_path):
-            leaves.append(ref)  # re-derived below
-            continue
         name = jax.tree_util.keystr(key_path)
+        if _derived(key_path):
+            leaves.append(jax.numpy.zeros(ref.shape, ref.dtype))  # re-derived below
+            continue
         if name not in data:
             raise ValueError(f"{path}: model file lacks the state leaf {name}")
         got = data[name]
-        if got.shape != np.shape(ref) or got.dtype != np.asarray(ref).dtype:
+        if got.shape != tuple(ref.shape) or got.dtype != ref.dtype:
             raise ValueError(
-                f"{path}: state leaf {name}: expected {np.asarray(ref).dtype}"
-                f"{tuple(np.shape(ref))} for this config, got {got.dtype}{got.shape}"
+                f"{path}: state leaf {name}: expected {np.dtype(ref.dtype)}"
+                f"{tuple(ref.shape)} for this config, got {got.dtype}{got.shape}"
+            )
+        if got.dtype.kind == "f" and not np.all(np.isfinite(got)):
+            bad = int(np.sum(~np.isfinite(got)))
+            raise ValueError(
+                f"{path}: state leaf {name} holds {bad} non-finite values (NaN or inf): a "
+                "poisoned model is refused"
             )
         leaves.append(jax.numpy.asarray(got))
     state = jax.tree_util.tree_unflatten(treedef, leaves)
