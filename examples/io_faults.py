@@ -22,7 +22,7 @@ OUT = os.path.join(os.path.dirname(__file__), "output")
 
 def session(name: str, faults: LinkFaults | None) -> None:
     path = os.path.join(OUT, f"io_faults_{name}.mcap")
-    cfg = SimSessionConfig(duration=4.0, record=path, user_faults=faults, cycle=2.0)
+    cfg = SimSessionConfig(duration=4.0, record=path, overwrite=True, user_faults=faults, cycle=2.0)
     summary, _, _ = run_sim_session(cfg)
     dev = summary["devices"]["user"]
     print(

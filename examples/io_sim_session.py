@@ -52,7 +52,9 @@ def main() -> None:
     model = lad_model(config)  # K_max 50, capacity 50, float32, adaptive experts
 
     # 1. demonstrate: the model learns while the demonstrator helps
-    cfg = SimSessionConfig(duration=args.demonstrate, realtime=args.realtime, record=path)
+    cfg = SimSessionConfig(
+        duration=args.demonstrate, realtime=args.realtime, record=path, overwrite=True
+    )
     summary, runner, _ = run_sim_session(cfg, step=model)
     lad = summary["lad"]
     print(
@@ -91,6 +93,7 @@ def main() -> None:
         mode="assist",
         realtime=args.realtime,
         record=os.path.join(OUT, "io_assist.mcap"),
+        overwrite=True,
     )
     summary, _, _ = run_sim_session(cfg, step=lad_model(loaded_config), state=state)
     rec = read_recording(cfg.record)

@@ -42,6 +42,7 @@ SMALL = {
         "{tmp}/et",
     ],
     "io_faults.py": [],
+    "io_recovery.py": [],
     "io_sim_session.py": ["--demonstrate", "12", "--assist", "6"],
     "lad_assistance_2d.py": [],
     "lad_live_loop.py": ["--steps", "300"],
