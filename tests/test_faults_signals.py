@@ -59,7 +59,10 @@ def test_item2_a_terminated_session_stops_the_chair_and_finishes_its_file(tmp_pa
     assert faults and signal.Signals(sig).name in faults[0]["detail"]
     velocity = []
     for _, p in rec["/can/tx"]:
-        d = decode(can.Message(arbitration_id=p["id"], data=bytes.fromhex(p["data"])))
+        msg = can.Message(
+            arbitration_id=p["id"], data=bytes.fromhex(p["data"]), is_extended_id=False
+        )
+        d = decode(msg)
         if d.name == "VelocityCommand":
             velocity.append((d.signals["Cmd_Linear"], d.signals["Cmd_Angular"]))
     assert velocity and velocity[-1] == (0.0, 0.0)
