@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 from click.testing import CliRunner
 
@@ -96,14 +95,12 @@ CASES = [
 @pytest.mark.parametrize("args, status", CASES, ids=[" ".join(a) for a, _ in CASES])
 def test_bad_arguments_and_files_give_one_line_and_a_status(files, args, status):
     argv = [a.format(d=files) for a in args]
+    before = {p.name: p.stat().st_mtime_ns for p in files.iterdir()}
     res = CliRunner().invoke(main, argv)
     assert "Traceback" not in res.output
     assert res.exception is None or isinstance(res.exception, SystemExit), repr(res.exception)
     assert res.exit_code == status, res.output
     errors = [line for line in res.output.splitlines() if line.startswith("Error")]
     assert len(errors) == 1, res.output
-    # nothing was written where the command failed
-    assert not any(
-        p.name.startswith(("new", "n3", "n4", "t1", "t2", "t3", "t4")) for p in files.iterdir()
-    )
-    assert not any(np.char.endswith(p.name, ".partial") for p in files.iterdir())
+    # nothing was written, nothing was changed where the command failed
+    assert {p.name: p.stat().st_mtime_ns for p in files.iterdir()} == before
