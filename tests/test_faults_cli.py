@@ -29,6 +29,8 @@ def files(tmp_path_factory):
         rec.write("/learner/model", 0.0, {**info, "initial_digest": "0" * 64})
         rec.write("/learner/step", 0.1, {"k": 0, "t": 0.1, "dtype": "float32"})
     (d / "model.npz").write_bytes(b"not a model")
+    (d / "demo_out").mkdir()
+    (d / "demo_out" / "summary.json").write_text("{}")
     return d
 
 
@@ -39,6 +41,7 @@ CASES = [
     (["demo", "--tau", "0"], 2),
     (["demo", "--eps", "nan"], 2),
     (["demo", "--nope"], 2),
+    (["demo", "--steps", "300", "--out", "{d}/demo_out"], 2),  # summary.json exists
     (["run", "--duration", "nan"], 2),
     (["run", "--duration", "-1"], 2),
     (["run", "--duration", "inf"], 2),
@@ -83,6 +86,7 @@ CASES = [
     (["train", "{d}/demo.npz", "-o", "{d}/missing/t.npz"], 2),
     (["train", "{d}/demo.npz", "-o", "{d}/demo.npz"], 2),  # exists
     (["train", "{d}/demo.npz", "-o", "{d}/t3.npz", "--k-max", "0"], 2),
+    (["train", "{d}/demo.npz", "-o", "{d}/t5.npz", "--json", "{d}/text.txt"], 2),  # exists
     (["train", "{d}/demo.npz", "-o", "{d}/t4.npz", "--model", "{d}/model.npz"], 1),
     (["simulate", "--episodes", "0"], 2),
     (["simulate", "--laps", "9"], 2),

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import os
+import uuid
 
 import click
 
@@ -46,3 +47,20 @@ def nonnegative_finite(ctx: click.Context, param: click.Parameter, value):
     if value is not None and not (math.isfinite(value) and value >= 0):
         raise click.BadParameter(f"expected a finite number >= 0, got {value!r}")
     return value
+
+
+def write_text_atomic(path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename,
+    so an interrupted write leaves the old file (or none), never a half-written one."""
+    path = os.fspath(path)
+    tmp = os.path.join(os.path.dirname(os.path.abspath(path)), f".ladjax-{uuid.uuid4().hex}.tmp")
+    try:
+        with open(tmp, "x") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise

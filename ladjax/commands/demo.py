@@ -8,7 +8,12 @@ import os
 import click
 from tqdm.auto import tqdm
 
-from ladjax.commands._paths import nonnegative_finite
+from ladjax.commands._paths import (
+    check_output,
+    force_option,
+    nonnegative_finite,
+    write_text_atomic,
+)
 from ladjax.experiments.demo import DemoConfig, run_demo
 
 
@@ -52,7 +57,8 @@ from ladjax.experiments.demo import DemoConfig, run_demo
     default=None,
     help="Folder for summary.json (and prediction.png with matplotlib installed).",
 )
-def command(steps, capacity, tau, eps, dtype, seed, out_dir):
+@force_option
+def command(steps, capacity, tau, eps, dtype, seed, out_dir, force):
     """One-step-ahead prediction of a noisy Mackey–Glass series by a sparse online GP.
 
     Each sample is predicted before it is learned; the summary reports the error over the
@@ -62,6 +68,12 @@ def command(steps, capacity, tau, eps, dtype, seed, out_dir):
         cfg = DemoConfig(steps=steps, capacity=capacity, tau=tau, eps=eps, dtype=dtype, seed=seed)
     except ValueError as err:
         raise click.BadParameter(str(err)) from err
+    if out_dir:  # checked before the work: a file in the way, or outputs already there
+        if os.path.exists(out_dir) and not os.path.isdir(out_dir):
+            raise click.BadParameter(f"{out_dir}: is a file, expected a folder", param_hint="--out")
+        if os.path.isdir(out_dir):
+            for name in ("summary.json", "prediction.png"):
+                check_output(os.path.join(out_dir, name), force, "--out")
     with tqdm(total=steps, unit="step", desc="online GP", dynamic_ncols=True) as bar:
         result = run_demo(cfg, progress=bar.update)
     arrays = {k: result.pop(k) for k in ("target", "mean", "std")}
@@ -86,8 +98,7 @@ def command(steps, capacity, tau, eps, dtype, seed, out_dir):
         click.echo(f"  {k:<{width}}  {v}")
     if out_dir:
         os.makedirs(out_dir, exist_ok=True)
-        with open(os.path.join(out_dir, "summary.json"), "w") as f:
-            json.dump(result, f, indent=2)
+        write_text_atomic(os.path.join(out_dir, "summary.json"), json.dumps(result, indent=2))
         click.echo(f"  wrote {os.path.join(out_dir, 'summary.json')}")
         try:
             _plot(arrays, os.path.join(out_dir, "prediction.png"))

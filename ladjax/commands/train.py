@@ -9,7 +9,7 @@ import click
 import numpy as np
 from tqdm.auto import tqdm
 
-from ladjax.commands._paths import check_output, force_option
+from ladjax.commands._paths import check_output, force_option, write_text_atomic
 
 
 def _fmt(x: float, spec: str = ".3f") -> str:
@@ -160,10 +160,11 @@ def command(demos, test_paths, model_path, out_path, k_max, capacity, how_l_user
         f"experts: {n_when} When-to-Help, {n_how} How-to-Help; saved the model to {out_path}"
     )
     if json_path:
-        with open(json_path, "w") as f:
-            # NaN (an AUC with no h = 1 steps, say) becomes null: strict JSON
-            doc = {"config": config_to_dict(cfg), "train_files": train_names, **report}
-            json.dump(to_jsonable({**doc, "test_files": test_names}), f, indent=1)
+        # NaN (an AUC with no h = 1 steps, say) becomes null: strict JSON
+        doc = {"config": config_to_dict(cfg), "train_files": train_names, **report}
+        write_text_atomic(
+            json_path, json.dumps(to_jsonable({**doc, "test_files": test_names}), indent=1)
+        )
         click.echo(f"wrote {json_path}")
 
 
