@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import click
 
-from ladjax.commands.run import _report, run_session, session_options
+from ladjax.commands.run import run_session, session_options, session_report
 
 
 @click.command("record")
@@ -44,7 +44,7 @@ def command(out, from_can_log, from_rosbag, **options):
         click.echo(f"imported {counts} messages to {out}")
         return
     summary = run_session("demonstrate", out, **options)
-    click.echo(_report(summary))
+    click.echo(session_report(summary))
     click.echo(f"recorded to {out}")
     if summary.get("saved_model"):
         click.echo(f"saved the model to {summary['saved_model']}")

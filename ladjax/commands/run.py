@@ -12,7 +12,8 @@ def _ms(d: dict, key: str) -> str:
     return f"{d.get(key, float('nan')):.3f} ms"
 
 
-def _report(summary: dict) -> str:
+def session_report(summary: dict) -> str:
+    """The human-readable lines of a session summary (``run`` and ``record`` print it)."""
     lat = summary["latency"]
     mode = summary["mode"]
     lines = [
@@ -275,6 +276,6 @@ def command(mode, record, as_json, **options):
             err=True,
         )
     summary = run_session(mode, record, **options)
-    click.echo(json.dumps(summary, indent=2) if as_json else _report(summary))
+    click.echo(json.dumps(summary, indent=2) if as_json else session_report(summary))
     if summary.get("saved_model"):
         click.echo(f"saved the model to {summary['saved_model']}")

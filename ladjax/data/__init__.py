@@ -20,11 +20,11 @@ from ladjax.data.types import (
     feature_names,
     features,
     group_lengthscales,
-    observation,
 )
 from ladjax.data.validate import (
     check_array,
     label_vector,
+    observation,
     observation_vector,
     validate_label,
     validate_observation,

@@ -17,21 +17,19 @@ from typing import Any
 
 import numpy as np
 
+from ladjax.data.jsonable import dumps
+
 _HEADER = "__header__"
-
-
-def _json_default(value):
-    if isinstance(value, np.generic | np.ndarray):
-        return value.tolist()
-    if isinstance(value, tuple | set | frozenset):
-        return list(value)
-    raise TypeError(f"header: {type(value).__name__} is not JSON-serialisable")
 
 
 def write_npz(path: str | os.PathLike, header: Mapping[str, Any], arrays: Mapping[str, Any]):
     """Write ``arrays`` and the JSON ``header`` (which carries ``format`` and ``version``)."""
     out = {k: np.asarray(v) for k, v in arrays.items()}
-    out[_HEADER] = np.frombuffer(json.dumps(dict(header), default=_json_default).encode(), np.uint8)
+    try:
+        text = dumps(dict(header))
+    except TypeError as err:
+        raise TypeError(f"header: {err}") from err
+    out[_HEADER] = np.frombuffer(text.encode(), np.uint8)
     path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
     # a fresh name opened exclusively, not mkstemp: mkstemp makes the file owner-only,

@@ -84,30 +84,6 @@ class Label(NamedTuple):
     a: Float[Array, "... 2"]
 
 
-def observation(
-    velocity,
-    command,
-    laser,
-    assistant_command=None,
-) -> Observation:
-    """Build an :class:`Observation` from plain arrays (validated; see ``validate_observation``).
-
-    Args:
-        velocity: ``(..., 2)`` measured ``(v_x [m/s], v_theta [rad/s])``.
-        command: ``(..., 2)`` user command ``(u_x [m/s], u_theta [rad/s])``.
-        laser: ``(..., 15)`` laser ranges [m].
-        assistant_command: optional ``(..., 2)`` assistant command.
-    """
-    from ladjax.data.validate import validate_observation
-
-    obs = Observation(
-        user=UserState(velocity=velocity, command=command),
-        environment=EnvironmentState(laser=laser),
-        assistant=None if assistant_command is None else AssistantState(command=assistant_command),
-    )
-    return validate_observation(obs)
-
-
 def feature_dim(with_assistant: bool = False) -> int:
     """Number of features per time step: 4 user + (2 assistant) + 15 laser = 19 (or 21)."""
     return len(USER_FEATURES) + (len(ASSISTANT_FEATURES) if with_assistant else 0) + N_LASER

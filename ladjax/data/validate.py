@@ -242,3 +242,25 @@ def require_positive(name: str, value, units: str = "") -> np.ndarray:
             f"{name}: must be finite and > 0{' (' + units + ')' if units else ''}, got {value!r}"
         )
     return arr
+
+
+def observation(
+    velocity,
+    command,
+    laser,
+    assistant_command=None,
+) -> Observation:
+    """Build an :class:`Observation` from plain arrays (validated by :func:`validate_observation`).
+
+    Args:
+        velocity: ``(..., 2)`` measured ``(v_x [m/s], v_theta [rad/s])``.
+        command: ``(..., 2)`` user command ``(u_x [m/s], u_theta [rad/s])``.
+        laser: ``(..., 15)`` laser ranges [m].
+        assistant_command: optional ``(..., 2)`` assistant command.
+    """
+    obs = Observation(
+        user=UserState(velocity=velocity, command=command),
+        environment=EnvironmentState(laser=laser),
+        assistant=None if assistant_command is None else AssistantState(command=assistant_command),
+    )
+    return validate_observation(obs)

@@ -25,6 +25,7 @@ minutes on an H100 (XLA warns of very slow compiles of loop fusions); with
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import functools
 import itertools
@@ -41,6 +42,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from ladjax._jit import lazy_jit
 from ladjax.data.demonstration import Demonstration
+from ladjax.data.jsonable import json_default
 from ladjax.policy import metrics
 from ladjax.policy.config import LADConfig, LADParams, check_traced
 from ladjax.policy.model import (
@@ -51,7 +53,7 @@ from ladjax.policy.model import (
     log_likelihood,
     step,
 )
-from ladjax.policy.replay import _as_batch, _scan_demos
+from ladjax.policy.replay import as_batch, scan_demos
 
 # Which parts of a LADState carry the configuration axis (the rest depends only on the data).
 STATE_AXES = LADState(
@@ -227,11 +229,11 @@ def _sweep(
     # demonstrations 70 % of the training steps have h = 0.
     learn = scored(batched_step(config, how_outputs=False))
     states = _batched_init(config, params)
-    states, out_train = _scan_demos(learn, states, train, True, config.tau, config.dim)
+    states, out_train = scan_demos(learn, states, train, True, config.tau, config.dim)
     result = {"auc_train": _auc(out_train, train)}
     if test is not None:
         fn = scored(batched_step(config))
-        _, out_test = _scan_demos(fn, states, test, False, config.tau, config.dim)
+        _, out_test = scan_demos(fn, states, test, False, config.tau, config.dim)
         te = _score(out_test, test)
         result.update({f"{k}_test": v for k, v in te.items()})
     n_when, n_how = count_experts(states)
@@ -304,19 +306,26 @@ class SweepResult(NamedTuple):
         lines += ["  ".join(x.rjust(w) for x, w in zip(r, widths, strict=True)) for r in cells]
         return "\n".join(lines)
 
-    def save(self, path: str | os.PathLike) -> None:
-        """Write the rows as JSON (``.json``) or CSV (any other suffix)."""
+    def save(self, path: str | os.PathLike, *, overwrite: bool = False) -> None:
+        """Write the rows as JSON (``.json``) or CSV (any other suffix; a cell that holds one
+        value per mixture is its JSON list, quoted). An existing file is an error unless
+        ``overwrite``."""
         path = os.fspath(path)
+        mode = "w" if overwrite else "x"
+        if not overwrite and os.path.exists(path):
+            raise FileExistsError(f"{path}: exists; pass overwrite=True to replace it")
         rows = self.rows()
         if path.endswith(".json"):
-            with open(path, "w") as f:
-                json.dump(rows, f, indent=1)
+            with open(path, mode) as f:
+                json.dump(rows, f, indent=1, default=json_default)
             return
         keys = list(rows[0]) if rows else []
-        with open(path, "w") as f:
-            f.write(",".join(keys) + "\n")
-            for r in rows:
-                f.write(",".join(str(r[k]).replace(",", " ") for k in keys) + "\n")
+        with open(path, mode, newline="") as f:
+            writer = csv.writer(f)
+            writer.writerow(keys)
+            for r in rows:  # a list cell (one value per mixture) as its JSON text
+                cells = [json.dumps(r[k]) if isinstance(r[k], list) else r[k] for k in keys]
+                writer.writerow(cells)
 
 
 def _map_configs(fn, states: LADState) -> LADState:
@@ -395,8 +404,8 @@ def sweep(
         if chunk is None or chunk < 1:
             raise ValueError(f"chunk: expected a positive number of configurations, got {given!r}")
     # the metadata is static and unread: left on, every recording would be its own compile
-    train = dataclasses.replace(_as_batch(train), metadata=())
-    test = None if test is None else dataclasses.replace(_as_batch(test), metadata=())
+    train = dataclasses.replace(as_batch(train), metadata=())
+    test = None if test is None else dataclasses.replace(as_batch(test), metadata=())
     mesh = _mesh(devices)
     n_dev = mesh.devices.size
     per_call = c

@@ -1,7 +1,7 @@
 """The autonomous driver ("RD"), the impairment, the safety layer, zones and collisions.
 
 All functions are pure JAX on one episode (``jax.vmap`` them for a batch) and take the
-:class:`~ladjax.sim.env.WheelchairEnv` only for its constants.
+:class:`~ladjax.sim.env.WheelchairEnv` (a :class:`Scene`) only for its constants.
 
 Driver. It localises on the sampled centreline (nearest sample in a short window around
 the last one), pursues the point ``lookahead`` metres further along it, turns at
@@ -23,17 +23,25 @@ laser inside the chair's swept width; turning is never limited.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
 from ladjax.data.types import N_LASER
 from ladjax.sim import wheelchair
+from ladjax.sim.config import EpisodeParams, SimConfig
+from ladjax.sim.course import Course
 
-if TYPE_CHECKING:
-    from ladjax.sim.config import EpisodeParams
-    from ladjax.sim.env import WheelchairEnv
+
+class Scene(Protocol):
+    """What the driver reads of an environment (a :class:`~ladjax.sim.env.WheelchairEnv`):
+    its static ``config`` and its ``course``. A protocol, so that this module does not import
+    the environment that calls it."""
+
+    config: SimConfig
+    course: Course
+
 
 RIGHT_TURN_NOTICE = 0.05
 """The demonstrator notices a right turn once ``u_theta < -RIGHT_TURN_NOTICE`` [rad/s]."""
@@ -41,6 +49,7 @@ RIGHT_TURN_NOTICE = 0.05
 __all__ = [
     "N_LASER",
     "RIGHT_TURN_NOTICE",
+    "Scene",
     "clear_ahead",
     "driver_command",
     "footprint_hits",
@@ -56,7 +65,7 @@ def _wrap(a):
 
 
 def localise(
-    env: WheelchairEnv, points: Float[Array, "N 2"], xy: Float[Array, 2], index: Int[Array, ""]
+    env: Scene, points: Float[Array, "N 2"], xy: Float[Array, 2], index: Int[Array, ""]
 ) -> Int[Array, ""]:
     """Nearest centreline sample to ``xy`` within ``[index - back, index + ahead]``."""
     cfg = env.config
@@ -76,7 +85,7 @@ def clear_ahead(laser: Float[Array, 15], half_width: float) -> Float[Array, ""]:
 
 
 def driver_command(
-    env: WheelchairEnv,
+    env: Scene,
     index: Int[Array, ""],
     pose: Float[Array, 3],
     velocity: Float[Array, 2],
@@ -120,7 +129,7 @@ def impair(
     return jnp.where(impaired, limited, command)
 
 
-def safety(env: WheelchairEnv, command: Float[Array, 2], laser: Float[Array, 15]):
+def safety(env: Scene, command: Float[Array, 2], laser: Float[Array, 15]):
     """Cap the forward speed near walls ahead; never limit turning or reversing."""
     cfg = env.config
     clear = clear_ahead(laser, wheelchair.WIDTH / 2 + 0.02)
@@ -128,9 +137,7 @@ def safety(env: WheelchairEnv, command: Float[Array, 2], laser: Float[Array, 15]
     return jnp.stack([jnp.minimum(command[0], cap), command[1]])
 
 
-def zones(
-    env: WheelchairEnv, progress: Float[Array, ""]
-) -> tuple[Bool[Array, " Z"], Int[Array, ""]]:
+def zones(env: Scene, progress: Float[Array, ""]) -> tuple[Bool[Array, " Z"], Int[Array, ""]]:
     """Which turn zones contain arc length ``progress`` (``(Z,)``) and the first one (or -1)."""
     c = env.course
     length = c.line.length
@@ -143,7 +150,7 @@ def zones(
     return inside, first
 
 
-def footprint_hits(env: WheelchairEnv, pose: Float[Array, 3]) -> Bool[Array, ""]:
+def footprint_hits(env: Scene, pose: Float[Array, 3]) -> Bool[Array, ""]:
     """Whether the chair's rectangular footprint overlaps any wall box (separating axes)."""
     w = jnp.asarray(env.course.walls, jnp.float32)  # (n, 5)
     c, s = jnp.cos(pose[2]), jnp.sin(pose[2])

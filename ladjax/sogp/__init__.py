@@ -27,7 +27,7 @@ from ladjax.sogp.oiesgp import (
 )
 from ladjax.sogp.predict import predict, probability
 from ladjax.sogp.rebuild import bv_gram, rebuild
-from ladjax.sogp.sngd import SNGD, SNGDInfo, SNGDState
+from ladjax.sogp.sngd import SNGD, SNGDInfo, SNGDState, SNGDTransformState, sngd
 from ladjax.sogp.state import (
     Prediction,
     SOGPState,
@@ -48,6 +48,7 @@ __all__ = [
     "Prediction",
     "SNGDInfo",
     "SNGDState",
+    "SNGDTransformState",
     "SOGPConfig",
     "SOGPParams",
     "SOGPState",
@@ -77,5 +78,6 @@ __all__ = [
     "rebuild",
     "refactor",
     "regressor",
+    "sngd",
     "update",
 ]

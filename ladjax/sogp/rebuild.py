@@ -24,7 +24,7 @@ from jax.scipy.linalg import cho_solve, solve_triangular
 from ladjax.sogp import skinny
 from ladjax.sogp.config import SOGPConfig, SOGPParams
 from ladjax.sogp.state import SOGPState, active_mask, init
-from ladjax.sogp.update import _assimilate, _posterior, qc_diagonal
+from ladjax.sogp.update import assimilate, posterior, qc_diagonal
 
 
 def bv_gram(config: SOGPConfig, state: SOGPState, params: SOGPParams | None = None):
@@ -95,14 +95,14 @@ def _rebuild_replay(config: SOGPConfig, state: SOGPState, params: SOGPParams) ->
         post, active, size, src = carry
         ok = ok_all[i]
         k = jnp.where(active & ok, gram[src, i], 0.0)
-        step = _assimilate(config, fresh.params, post, active, size, k, ys[i], ok)
+        step = assimilate(config, fresh.params, post, active, size, k, ys[i], ok)
         full, free = step.full, step.free
         post = post._replace(inv_sqrt=step.inv_sqrt, mean=step.mean, cov=step.cov)
         active = active.at[free].set(active[free] | full)
         src = src.at[free].set(jnp.where(full, i, src[free]))
         return (post, active, size + full.astype(jnp.int32), src), None
 
-    start = (_posterior(fresh), fresh.active, fresh.size, jnp.zeros((n,), jnp.int32))
+    start = (posterior(fresh), fresh.active, fresh.size, jnp.zeros((n,), jnp.int32))
     (post, active, size, src), _ = jax.lax.scan(body, start, order)
     both = active[:, None] & active[None, :]
     return state._replace(

@@ -107,7 +107,7 @@ def _householder(h, hh, a):
     return a - (2.0 / hh) * jnp.outer(h, h @ a)
 
 
-class _Posterior(NamedTuple):
+class Posterior(NamedTuple):
     """The parts of the state that deletions and re-factorisations rewrite."""
 
     inv_sqrt: Array
@@ -116,8 +116,9 @@ class _Posterior(NamedTuple):
     qc_diag: Array
 
 
-def _posterior(state: SOGPState) -> _Posterior:
-    return _Posterior(state.inv_sqrt, state.mean, state.cov, state.qc_diag)
+def posterior(state: SOGPState) -> Posterior:
+    """The :class:`Posterior` fields of ``state`` (shared with the rebuild)."""
+    return Posterior(state.inv_sqrt, state.mean, state.cov, state.qc_diag)
 
 
 def qc_diagonal(inv_sqrt, cov, active) -> Array:
@@ -133,8 +134,8 @@ def _pad_slot(a, slot, dtype):
 
 
 def _delete_posterior(
-    config: SOGPConfig, post: _Posterior, active, index=None
-) -> tuple[_Posterior, Array]:
+    config: SOGPConfig, post: Posterior, active, index=None
+) -> tuple[Posterior, Array]:
     n = post.mean.shape[0]
     dtype = post.mean.dtype
     tiny = jnp.finfo(dtype).tiny
@@ -168,7 +169,7 @@ def _delete_posterior(
     c_ii = jnp.maximum(c_i[i], tiny)
     mean = mean - jnp.outer(c_i, mean[i]) / c_ii
     cov = cov - jnp.outer(c_i, c_i) / c_ii
-    new = _Posterior(
+    new = Posterior(
         inv_sqrt=_pad_slot(w, slot, dtype),
         mean=mean.at[i].set(0.0),
         cov=_pad_slot(cov, slot, dtype),
@@ -201,12 +202,12 @@ def delete(config: SOGPConfig, state: SOGPState, index=None) -> tuple[SOGPState,
     needs no compaction: slot ``i`` is simply freed. Expanding ``W^T (.) W`` recovers the
     textbook ``alpha``/``C``/``Q`` formulas.
     """
-    post, i = _delete_posterior(config, _posterior(state), state.active, index)
+    post, i = _delete_posterior(config, posterior(state), state.active, index)
     new = state._replace(**post._asdict())
     return _free_slot(new, i, jnp.asarray(True)), i
 
 
-def _refactor_posterior(post: _Posterior, gram, active) -> _Posterior:
+def _refactor_posterior(post: Posterior, gram, active) -> Posterior:
     both = active[:, None] & active[None, :]
     chol = jnp.linalg.cholesky(jnp.where(both, gram, jnp.eye(gram.shape[0], dtype=gram.dtype)))
     eye = jnp.eye(chol.shape[0], dtype=chol.dtype)
@@ -214,7 +215,7 @@ def _refactor_posterior(post: _Posterior, gram, active) -> _Posterior:
     cov = rot @ post.cov @ rot.T
     cov = 0.5 * (cov + cov.T)
     inv_sqrt = solve_triangular(chol, eye, lower=True)
-    return _Posterior(
+    return Posterior(
         inv_sqrt=inv_sqrt,
         mean=skinny.matmul(rot, post.mean),
         cov=cov,
@@ -229,7 +230,7 @@ def refactor(state: SOGPState) -> SOGPState:
     predictions are unchanged (exactly, up to round-off; ``R`` is orthogonal when ``W_old``
     is exact). Called by :func:`update` every ``config.refactor_every`` samples.
     """
-    post = _refactor_posterior(_posterior(state), state.gram, state.active)
+    post = _refactor_posterior(posterior(state), state.gram, state.active)
     return state._replace(**post._asdict())
 
 
@@ -248,9 +249,7 @@ class _Assimilated(NamedTuple):
     info: UpdateInfo  # ``deleted`` is -1
 
 
-def _assimilate(
-    config: SOGPConfig, params, post: _Posterior, active, size, k, y, ok
-) -> _Assimilated:
+def assimilate(config: SOGPConfig, params, post: Posterior, active, size, k, y, ok) -> _Assimilated:
     """The posterior after one sample with kernel vector ``k`` (0 on inactive slots) and
     target ``y``. Where not ``ok``, ``y`` must be finite (zeros) and ``k`` finite; then
     ``q = r = 0`` and nothing changes."""
@@ -310,7 +309,7 @@ def grow(config: SOGPConfig, state: SOGPState, x, y, k=None) -> tuple[SOGPState,
     x = jnp.where(ok, x, 0.0)
     y = jnp.where(ok, y, 0.0)
     k = kernel_vector(config, state, x) if k is None else jnp.where(ok, k, 0.0)
-    a = _assimilate(config, state.params, _posterior(state), state.active, state.size, k, y, ok)
+    a = assimilate(config, state.params, posterior(state), state.active, state.size, k, y, ok)
     full, free = a.full, a.free
     slot = jnp.arange(state.mean.shape[0]) == free
 
@@ -361,7 +360,7 @@ def update(
     # Only the posterior parts go through the branches (smaller operands, cheaper branches);
     # the freed slot is marked outside.
     over = grown.size > config.capacity
-    post = _posterior(grown)
+    post = posterior(grown)
     keep = lambda p: (p, jnp.asarray(0, jnp.int32))
     remove = lambda p: _delete_posterior(config, p, grown.active)
 
@@ -386,7 +385,7 @@ def update(
         post, freed = jax.lax.cond(over, remove, keep, post)
         new = _free_slot(grown._replace(**post._asdict()), freed, over)
         post = run_if(
-            refactor_now, lambda p: _refactor_posterior(p, new.gram, new.active), _posterior(new)
+            refactor_now, lambda p: _refactor_posterior(p, new.gram, new.active), posterior(new)
         )
         new = new._replace(**post._asdict())
     deleted = jnp.where(over, freed, -1)

@@ -108,7 +108,7 @@ class _Layout(NamedTuple):
 
 
 @functools.cache
-def _layouts() -> tuple[dict[str, _Layout], dict[int, _Layout]]:
+def layouts() -> tuple[dict[str, _Layout], dict[int, _Layout]]:
     """Bit layouts of every message, taken from the DBC through cantools.
 
     Packing with these layouts (integer shifts) is about 50 times faster than
@@ -153,7 +153,7 @@ def encode(name: str, signals: dict[str, float], counter: int, timestamp: float 
     Physical values outside the DBC range are clamped (a command is never silently wrapped).
     """
     can, _ = _import_can()
-    lay = _layouts()[0][name]
+    lay = layouts()[0][name]
     word = 0
     for sig in lay.signals:
         if sig.name == lay.checksum:
@@ -182,7 +182,7 @@ def decode(message) -> Decoded:
     """
     if getattr(message, "is_error_frame", False) or getattr(message, "is_remote_frame", False):
         raise CanFrameError("error_frame", "error or remote frame")
-    lay = _layouts()[1].get(message.arbitration_id)
+    lay = layouts()[1].get(message.arbitration_id)
     if lay is None or message.is_extended_id:
         raise CanFrameError("unknown_id", f"unknown CAN id {message.arbitration_id:#x}")
     data = bytes(message.data)

@@ -22,7 +22,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ladjax.io._check import vector
-from ladjax.io.can.codec import ESTOP_REASONS, NODE_STATES, Decoded, RxFilter, _layouts, encode
+from ladjax.io.can.codec import ESTOP_REASONS, NODE_STATES, Decoded, RxFilter, encode, layouts
 from ladjax.io.clock import Clock
 
 
@@ -94,7 +94,7 @@ class ChairLink:
 
     def __post_init__(self) -> None:
         self.rx = RxFilter(max_age=self.max_rx_age)
-        _layouts()  # parse the DBC now, not inside the first control tick
+        layouts()  # parse the DBC now, not inside the first control tick
 
     @property
     def faulted(self) -> bool:
