@@ -46,7 +46,6 @@ from jaxtyping import Array, Bool, Float, Int
 from ladjax._branch import cond_or_keep
 from ladjax._compat import is_tracer
 from ladjax._jit import LazyJit, fixed_scalar
-from ladjax.kernels import amplitude
 from ladjax.mixture.stacked import Stacked
 from ladjax.sogp.config import SOGPConfig
 from ladjax.sogp.learner import SparseOnlineGP
@@ -241,10 +240,11 @@ def bv_sum(config: SOGPConfig, gp: SOGPState) -> Float[Array, ""]:
     kp = gp.params.kernel
     rows = config.slot_gram_fn(kp, _slot_last(gp.basis))
     mask = gp.active[:, None] & gp.active[None, :]
-    return jnp.sum(jnp.where(mask, rows, 0.0)) / amplitude(kp)
+    return jnp.sum(jnp.where(mask, rows, 0.0)) / config.amplitude_fn(kp)
 
 
 def _bv_sum_step(
+    config: SOGPConfig,
     s: Float[Array, ""],
     gp_old: SOGPState,
     gp_new: SOGPState,
@@ -254,6 +254,7 @@ def _bv_sum_step(
     """``S`` after one GP update, in ``O(M)``, from kernel values the update already holds.
 
     Args:
+        config: the experts' static config (its kernel).
         s: ``S`` before the update.
         gp_old: the GP state before the update (its kernel parameters were used).
         gp_new: the GP state after the update, before any rebuild (a rebuild recomputes
@@ -271,7 +272,7 @@ def _bv_sum_step(
     i = jnp.maximum(d, 0)
     # K_B's row i holds k(b_i, b_j) under gp_old's parameters for every slot j of the
     # enlarged set: the kernel row of the deleted BV need not be evaluated again.
-    row = gp_new.gram[i] / amplitude(gp_old.params.kernel)
+    row = gp_new.gram[i] / config.amplitude_fn(gp_old.params.kernel)
     others = act & (jnp.arange(act.shape[0]) != i)
     removed = 2.0 * jnp.sum(jnp.where(others, row, 0.0)) + 1.0
     return s - jnp.where(d >= 0, removed, 0.0)
@@ -378,7 +379,7 @@ def _kernel_rows(expert: _Expert, state: MixtureState, x, bound=None) -> Float[A
         rows_fn, bases = feature_minor_rows, gp.basis
 
     def one(kp, basis, act):
-        return jnp.where(act, rows_fn(kp, basis, x) / amplitude(kp), 0.0)
+        return jnp.where(act, rows_fn(kp, basis, x) / cfg.amplitude_fn(kp), 0.0)
 
     lead = (gp.params.kernel, bases, gp.active)
     if bound is None:
@@ -491,7 +492,7 @@ def update(
     old = _take(state.experts, k)
     new, einfo = expert.update(old, x, y, step)
     ginfo = expert.gp_info(einfo)
-    s = _bv_sum_step(state.bv_sum[k], expert.gp(old), expert.gp(new), k_x[k], ginfo)
+    s = _bv_sum_step(cfg, state.bv_sum[k], expert.gp(old), expert.gp(new), k_x[k], ginfo)
     rebuilt = expert.rebuilt(einfo)
     if rebuilt is not None:
         # Branch on the shared schedule where there is one: under ``vmap`` over
@@ -548,7 +549,7 @@ def predict(
         # The nearest expert's kernel vector is its routing row (unit variance, rescaled):
         # not evaluated again. A non-finite window predicts NaN, as the expert itself would.
         chosen = _take(state.experts, k)
-        k_vec = k_x[k] * amplitude(expert.gp(chosen).params.kernel)
+        k_vec = k_x[k] * expert.config.amplitude_fn(expert.gp(chosen).params.kernel)
         finite = jnp.all(jnp.isfinite(check_window(expert.config, x, state.bv_sum.dtype)))
         return expert.predict(chosen, x, k=jnp.where(finite, k_vec, jnp.nan))
     preds = jax.vmap(expert.predict, in_axes=(0, None))(_view(state.experts), x)

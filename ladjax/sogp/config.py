@@ -10,35 +10,18 @@ can adapt them.
 from __future__ import annotations
 
 import dataclasses
-from typing import Literal, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
 from ladjax.data.validate import require_positive
-from ladjax.kernels import (
-    ARDParams,
-    RecursiveARDParams,
-    ard,
-    ard_params,
-    ard_slot_gram,
-    ard_slot_rows,
-    recursive_ard,
-    recursive_ard_params,
-    recursive_ard_slot_gram,
-    recursive_ard_slot_rows,
-)
+from ladjax.kernels import ARDParams, Kernel, RecursiveARDParams, as_kernel
 
 Likelihood = Literal["gaussian", "probit"]
 KernelName = Literal["recursive_ard", "ard"]
 DeletionScore = Literal["kl", "alpha"]
-
-KERNELS = {"recursive_ard": recursive_ard, "ard": ard}
-# The same kernels over a slot-last basis ``(..., tau, d, m)`` against one window.
-SLOT_ROWS = {"recursive_ard": recursive_ard_slot_rows, "ard": ard_slot_rows}
-# Their Gram matrices over the slots of a slot-last basis.
-SLOT_GRAMS = {"recursive_ard": recursive_ard_slot_gram, "ard": ard_slot_gram}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -52,7 +35,8 @@ class SOGPConfig:
         dim: features per time step ``d``.
         n_outputs: ``p``, outputs of a regressor (alpha is ``m x p``); 1 for a classifier.
         likelihood: ``"gaussian"`` (regression) or ``"probit"`` (classification).
-        kernel: ``"recursive_ard"`` (paper eq. 2) or ``"ard"`` (plain, flattened window).
+        kernel: a :class:`ladjax.kernels.Kernel`, or the shorthand ``"recursive_ard"``
+            (paper eq. 2) or ``"ard"`` (plain, flattened window).
         deletion: ``"kl"`` scores ``|alpha_i|^2 / (Q_ii + C_ii)`` (Csato & Opper's KL
             criterion), ``"alpha"`` scores ``|alpha_i|^2 / Q_ii``.
         refactor_every: re-derive the inverse square root ``W`` from a fresh Cholesky
@@ -66,7 +50,7 @@ class SOGPConfig:
     dim: int
     n_outputs: int = 1
     likelihood: Likelihood = "gaussian"
-    kernel: KernelName = "recursive_ard"
+    kernel: KernelName | Kernel = "recursive_ard"
     deletion: DeletionScore = "kl"
     refactor_every: int = 64
 
@@ -81,8 +65,7 @@ class SOGPConfig:
             )
         if self.likelihood == "probit" and self.n_outputs != 1:
             raise ValueError(f"n_outputs: a probit classifier has 1 output, got {self.n_outputs}")
-        if self.kernel not in KERNELS:
-            raise ValueError(f"kernel: expected one of {sorted(KERNELS)}, got {self.kernel!r}")
+        as_kernel(self.kernel)  # a known name or a hashable Kernel
         if self.deletion not in ("kl", "alpha"):
             raise ValueError(f"deletion: expected 'kl' or 'alpha', got {self.deletion!r}")
         r = self.refactor_every
@@ -95,32 +78,39 @@ class SOGPConfig:
         return self.capacity + 1
 
     @property
-    def kernel_fn(self):
-        return KERNELS[self.kernel]
+    def kernel_fn(self) -> Kernel:
+        """The kernel object (a string ``kernel`` resolved): ``k(params, s1, s2)``."""
+        return as_kernel(self.kernel)
 
     @property
     def slot_rows_fn(self):
         """The kernel over a slot-last basis ``(..., tau, d, m)`` against one window."""
-        return SLOT_ROWS[self.kernel]
+        return self.kernel_fn.slot_rows
 
     @property
     def slot_gram_fn(self):
         """The kernel's Gram matrix over the slots of a slot-last basis ``(..., tau, d, m)``."""
-        return SLOT_GRAMS[self.kernel]
+        return self.kernel_fn.slot_gram
+
+    @property
+    def amplitude_fn(self):
+        """``k(s, s)`` from the kernel's parameters (the prior variance)."""
+        return self.kernel_fn.amplitude
 
 
 class SOGPParams(NamedTuple):
     """Traced hyper-parameters.
 
     Attributes:
-        kernel: :class:`RecursiveARDParams` or :class:`ARDParams` (log-values).
+        kernel: the kernel's parameter pytree of log-values (:class:`RecursiveARDParams`,
+            :class:`ARDParams` or a user kernel's own).
         log_noise: ``()`` log ``sigma_n^2`` (Gaussian: noise variance of the target;
             probit: the latent noise of ``Phi(y f / sigma_n)``).
         eps: ``()`` relative novelty threshold: a sample becomes a BV iff
             ``gamma > eps * k(x, x)``.
     """
 
-    kernel: RecursiveARDParams | ARDParams
+    kernel: RecursiveARDParams | ARDParams | Any
     log_noise: Float[Array, ""]
     eps: Float[Array, ""]
 
@@ -134,6 +124,7 @@ def make_params(
     rho: float = 1.01,
     eps: float = 1e-3,
     dtype=None,
+    kernel_params=None,
 ) -> SOGPParams:
     """Validated hyper-parameters from positive values (not logs).
 
@@ -145,12 +136,24 @@ def make_params(
         rho: temporal scale ``sigma_rho^2`` of the recursive kernel (> 0; unused by ``ard``).
         eps: relative novelty threshold (>= 0).
         dtype: float dtype (default JAX's float: float32 unless x64 is enabled).
+        kernel_params: the kernel's parameter pytree, given as it is (then ``lengthscale``,
+            ``amplitude`` and ``rho`` are not used); by default the kernel's
+            ``init_params`` makes it from those values.
     """
     dtype = jnp.result_type(float) if dtype is None else dtype
-    if config.kernel == "recursive_ard":
-        kp = recursive_ard_params(lengthscale, amplitude, rho, dim=config.dim, dtype=dtype)
+    kernel = config.kernel_fn
+    if kernel_params is None:
+        kp = kernel.init_params(
+            dim=config.dim,
+            tau=config.tau,
+            lengthscale=lengthscale,
+            amplitude=amplitude,
+            rho=rho,
+            dtype=dtype,
+        )
     else:
-        kp = ard_params(lengthscale, amplitude, dim=config.dim, dtype=dtype)
+        kp = kernel_params
+    kernel.check_params(kp, dim=config.dim, tau=config.tau)
     require_positive("noise", noise, "sigma_n^2")
     e = np.asarray(eps, dtype=float)
     if e.shape != () or not np.isfinite(e) or e < 0:

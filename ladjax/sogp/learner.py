@@ -15,6 +15,7 @@ from collections.abc import Callable
 from typing import NamedTuple
 
 from ladjax._jit import LazyJit
+from ladjax.kernels import Kernel
 from ladjax.sogp import predict as _predict
 from ladjax.sogp import state as _state
 from ladjax.sogp import update as _update
@@ -71,7 +72,7 @@ def regressor(
     dim: int,
     n_outputs: int = 1,
     *,
-    kernel: KernelName = "recursive_ard",
+    kernel: KernelName | Kernel = "recursive_ard",
     deletion: DeletionScore = "kl",
 ) -> SparseOnlineGP:
     """A Gaussian-likelihood sparse online GP regressor with ``n_outputs`` outputs."""
@@ -83,7 +84,7 @@ def classifier(
     tau: int,
     dim: int,
     *,
-    kernel: KernelName = "recursive_ard",
+    kernel: KernelName | Kernel = "recursive_ard",
     deletion: DeletionScore = "kl",
 ) -> SparseOnlineGP:
     """A probit sparse online GP classifier (labels ``y > 0`` positive)."""

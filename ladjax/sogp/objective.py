@@ -17,7 +17,6 @@ import jax
 import jax.numpy as jnp
 from jax.scipy.special import log_ndtr
 
-from ladjax.kernels import amplitude
 from ladjax.sogp.config import SOGPConfig, SOGPParams
 from ladjax.sogp.likelihoods import gaussian_log_density
 from ladjax.sogp.rebuild import rebuild
@@ -55,7 +54,7 @@ def log_predictive_and_kernel(
         inv_sqrt, mean, cov = sg(state.inv_sqrt), sg(state.mean), sg(state.cov)
     basis, active = sg(state.basis), sg(active_mask(state))
     k = jnp.where(active, config.kernel_fn(params.kernel, basis, x[None]), 0.0)
-    kss = amplitude(params.kernel)
+    kss = config.amplitude_fn(params.kernel)
     w = inv_sqrt @ k
     # k^T C k with C = W^T (cov - I) W held fixed
     s2 = kss + w @ (cov @ w) - w @ w

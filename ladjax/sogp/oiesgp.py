@@ -33,6 +33,7 @@ from jaxtyping import Array, Bool, Float
 
 from ladjax._branch import cond_or_keep
 from ladjax._jit import LazyJit, fixed_scalar
+from ladjax.kernels import Kernel
 from ladjax.sogp import predict as _predict
 from ladjax.sogp import state as _state
 from ladjax.sogp.config import DeletionScore, KernelName, SOGPConfig, SOGPParams, make_params
@@ -266,7 +267,7 @@ def oiesgp_regressor(
     dim: int,
     n_outputs: int = 1,
     *,
-    kernel: KernelName = "recursive_ard",
+    kernel: KernelName | Kernel = "recursive_ard",
     deletion: DeletionScore = "kl",
     sngd: SNGD = DEFAULT_SNGD,
     exact: bool = False,
@@ -281,7 +282,7 @@ def oiesgp_classifier(
     tau: int,
     dim: int,
     *,
-    kernel: KernelName = "recursive_ard",
+    kernel: KernelName | Kernel = "recursive_ard",
     deletion: DeletionScore = "kl",
     sngd: SNGD = DEFAULT_SNGD,
     exact: bool = False,

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from ladjax.kernels import amplitude
 from ladjax.sogp.config import SOGPConfig
 from ladjax.sogp.likelihoods import probit_probability
 from ladjax.sogp.state import Prediction, SOGPState
@@ -21,7 +20,7 @@ def predict(config: SOGPConfig, state: SOGPState, x, *, k=None) -> Prediction:
     (``(M,)``, 0 on inactive slots), e.g. by a mixture's routing.
     """
     x = check_window(config, x, state.mean.dtype)
-    kss = amplitude(state.params.kernel)
+    kss = config.amplitude_fn(state.params.kernel)
     k = kernel_vector(config, state, x) if k is None else k
     w = state.inv_sqrt @ k
     gamma = jnp.maximum(kss - w @ w, 0.0)

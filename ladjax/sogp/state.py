@@ -113,13 +113,7 @@ class Prediction(NamedTuple):
 def _check_params(config: SOGPConfig, params: SOGPParams) -> None:
     if not isinstance(params, SOGPParams):
         raise TypeError(f"params: expected SOGPParams, got {type(params).__name__}")
-    ls = params.kernel.log_lengthscale
-    want = {(config.dim,)} | ({(config.tau, config.dim)} if config.kernel == "ard" else set())
-    if tuple(jnp.shape(ls)) not in want:
-        raise ValueError(
-            f"params.kernel.log_lengthscale: expected shape ({config.dim},) "
-            f"(one per input dimension), got {tuple(jnp.shape(ls))}"
-        )
+    config.kernel_fn.check_params(params.kernel, dim=config.dim, tau=config.tau)
     for name, leaf in (("log_noise", params.log_noise), ("eps", params.eps)):
         if jnp.shape(leaf) != ():
             raise ValueError(f"params.{name}: expected a scalar, got shape {jnp.shape(leaf)}")

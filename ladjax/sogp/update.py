@@ -27,7 +27,6 @@ from jaxtyping import Array, Float
 from ladjax._branch import run_if
 from ladjax._compat import Tracer
 from ladjax.data.validate import check_array
-from ladjax.kernels import amplitude
 from ladjax.sogp import skinny
 from ladjax.sogp.config import SOGPConfig
 from ladjax.sogp.likelihoods import gaussian_coefficients, probit_coefficients
@@ -256,7 +255,7 @@ def assimilate(config: SOGPConfig, params, post: Posterior, active, size, k, y, 
     dtype = post.mean.dtype
     u = jnp.finfo(dtype).eps
     noise = jnp.exp(params.log_noise)
-    kss = amplitude(params.kernel)
+    kss = config.amplitude_fn(params.kernel)
     w = post.inv_sqrt @ k
     gamma = jnp.maximum(kss - w @ w, 0.0)
     sw = post.cov @ w
@@ -314,7 +313,7 @@ def grow(config: SOGPConfig, state: SOGPState, x, y, k=None) -> tuple[SOGPState,
     slot = jnp.arange(state.mean.shape[0]) == free
 
     # New row/column of K_B; in place.
-    k_row = jnp.where(slot, amplitude(state.params.kernel), k)
+    k_row = jnp.where(slot, config.amplitude_fn(state.params.kernel), k)
     gram = state.gram.at[free].set(jnp.where(full, k_row, state.gram[free]))
     gram = gram.at[:, free].set(jnp.where(full, k_row, state.gram[:, free]))
     # diag(Q + C) = diag(W^T cov W) gains scale r (W^T t)^2, and w_row^2 from the new row.
