@@ -30,6 +30,7 @@ SMALL = {
         "--out",
         "{tmp}/gate",
     ],
+    "custom_kernel.py": ["--steps", "400"],
     "expert_threshold_sweep.py": [
         "--demos",
         "2",

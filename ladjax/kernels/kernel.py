@@ -1,4 +1,4 @@
-"""Kernels as small objects: what the learners need of a kernel, and the two given ones.
+"""Kernels as small objects: what the learners need of a kernel.
 
 A learner (``ladjax.sogp``, OIESGP, the mixture) takes a kernel as part of its static
 configuration, so a kernel object must be hashable and compare by value (a frozen dataclass
@@ -12,7 +12,7 @@ learners assume a *stationary* kernel with ``k(s, s) = amplitude(params)`` for e
 (the default reads ``exp(params.log_amplitude)``; override :meth:`Kernel.amplitude` for
 another parameterisation). An OIESGP classifier adapts the leaves named ``log_lengthscale``
 and ``log_amplitude`` only; a regressor adapts every leaf. The strings ``"recursive_ard"``
-and ``"ard"`` are shorthands for :data:`RECURSIVE_ARD` and :data:`ARD_KERNEL`.
+and ``"ard"`` are shorthands for the two given kernels (:mod:`ladjax.kernels.named`).
 """
 
 from __future__ import annotations
@@ -21,17 +21,6 @@ from dataclasses import dataclass
 
 import jax.numpy as jnp
 from jaxtyping import Array, Float
-
-from ladjax.kernels.params import ARDParams, RecursiveARDParams, ard_params, recursive_ard_params
-from ladjax.kernels.recursive_ard import (
-    amplitude,
-    ard,
-    ard_slot_gram,
-    ard_slot_rows,
-    recursive_ard,
-    recursive_ard_slot_gram,
-    recursive_ard_slot_rows,
-)
 
 
 @dataclass(frozen=True)
@@ -84,94 +73,3 @@ class Kernel:
         """The Gram matrix of the slots of a slot-last basis."""
         b = jnp.moveaxis(basis, -1, -3)
         return self(params, b[..., :, None, :, :], b[..., None, :, :, :])
-
-
-def _check_lengthscale(params, dim: int, tau: int, per_lag: bool) -> None:
-    ls = jnp.shape(params.log_lengthscale)
-    if ls != (dim,) and not (per_lag and ls == (tau, dim)):
-        raise ValueError(
-            f"params.kernel.log_lengthscale: expected shape ({dim},) "
-            f"(one per input dimension), got {tuple(ls)}"
-        )
-
-
-@dataclass(frozen=True)
-class RecursiveARD(Kernel):
-    """The recursive ARD kernel over windows (paper eq. 2); parameters
-    :class:`RecursiveARDParams` (see :func:`ladjax.kernels.recursive_ard`)."""
-
-    def __call__(self, params: RecursiveARDParams, s1, s2):
-        return recursive_ard(params, s1, s2)
-
-    def init_params(self, *, dim, tau, lengthscale=1.0, amplitude=0.1, rho=1.01, dtype=None):
-        return recursive_ard_params(lengthscale, amplitude, rho, dim=dim, dtype=dtype)
-
-    def amplitude(self, params):
-        return amplitude(params)
-
-    def check_params(self, params, *, dim, tau):
-        _check_lengthscale(params, dim, tau, per_lag=False)
-
-    def slot_rows(self, params, basis, x):
-        return recursive_ard_slot_rows(params, basis, x)
-
-    def slot_gram(self, params, basis):
-        return recursive_ard_slot_gram(params, basis)
-
-
-@dataclass(frozen=True)
-class ARD(Kernel):
-    """The plain ARD squared exponential over the flattened window; parameters
-    :class:`ARDParams`, length-scales ``(d,)`` or ``(tau, d)`` (see
-    :func:`ladjax.kernels.ard`)."""
-
-    def __call__(self, params: ARDParams, s1, s2):
-        return ard(params, s1, s2)
-
-    def init_params(self, *, dim, tau, lengthscale=1.0, amplitude=0.1, rho=1.01, dtype=None):
-        del rho  # no temporal scale
-        return ard_params(lengthscale, amplitude, dim=dim, dtype=dtype)
-
-    def amplitude(self, params):
-        return amplitude(params)
-
-    def check_params(self, params, *, dim, tau):
-        _check_lengthscale(params, dim, tau, per_lag=True)
-
-    def slot_rows(self, params, basis, x):
-        return ard_slot_rows(params, basis, x)
-
-    def slot_gram(self, params, basis):
-        return ard_slot_gram(params, basis)
-
-
-RECURSIVE_ARD = RecursiveARD()
-"""The recursive ARD kernel; ``"recursive_ard"`` is its shorthand."""
-ARD_KERNEL = ARD()
-"""The plain ARD kernel; ``"ard"`` is its shorthand."""
-
-NAMED: dict[str, Kernel] = {"recursive_ard": RECURSIVE_ARD, "ard": ARD_KERNEL}
-"""The kernels a string names."""
-
-
-def as_kernel(kernel: str | Kernel) -> Kernel:
-    """The :class:`Kernel` that ``kernel`` is or names (a ``ValueError`` for anything else)."""
-    if isinstance(kernel, str):
-        if kernel not in NAMED:
-            raise ValueError(
-                f"kernel: expected one of {sorted(NAMED)} or a ladjax.kernels.Kernel, "
-                f"got {kernel!r}"
-            )
-        return NAMED[kernel]
-    if not isinstance(kernel, Kernel):
-        raise ValueError(
-            f"kernel: expected one of {sorted(NAMED)} or a ladjax.kernels.Kernel, "
-            f"got {type(kernel).__name__}"
-        )
-    try:
-        hash(kernel)
-    except TypeError as err:
-        raise ValueError(
-            f"kernel: {type(kernel).__name__} must be hashable (make it a frozen dataclass)"
-        ) from err
-    return kernel

@@ -1,4 +1,5 @@
-"""The recursive ARD kernel over windows (paper eq. 2) and the plain ARD kernel.
+"""The recursive ARD kernel over windows (paper eq. 2) and the plain ARD kernel, as
+functions and as :class:`~ladjax.kernels.Kernel` objects.
 
 A kernel here is a pure function ``k(params, s1, s2)`` over windows ``(..., tau, d)`` that
 broadcasts over leading axes, so one definition serves a single pair, a cross-covariance
@@ -7,10 +8,15 @@ vector against the basis vectors and a full Gram matrix.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import ClassVar
+
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from ladjax.kernels.params import ARDParams, RecursiveARDParams
+from ladjax.kernels.kernel import Kernel
+from ladjax.kernels.params import ARDParams, RecursiveARDParams, ard_params, recursive_ard_params
 
 
 def _scaled_sq_dist(log_lengthscale, s1, s2):
@@ -142,3 +148,70 @@ def ard_slot_gram(params: ARDParams, basis: Float[Array, "... tau d m"]) -> Floa
 def amplitude(params: RecursiveARDParams | ARDParams) -> Float[Array, ""]:
     """``k(s, s) = sigma_f^2`` for both kernels (they are stationary with unit correlation)."""
     return jnp.exp(params.log_amplitude)
+
+
+# ---------------------------------------------------------------------------------------------
+# The two kernels as objects (what ``ladjax.sogp`` and the mixture take).
+# ---------------------------------------------------------------------------------------------
+def _check_lengthscale(params, dim: int, tau: int, per_lag: bool) -> None:
+    ls = jnp.shape(params.log_lengthscale)
+    if ls != (dim,) and not (per_lag and ls == (tau, dim)):
+        raise ValueError(
+            f"params.kernel.log_lengthscale: expected shape ({dim},) "
+            f"(one per input dimension), got {tuple(ls)}"
+        )
+
+
+@dataclass(frozen=True)
+class _Given(Kernel):
+    """A kernel of this module: its functions on a pair, on slot-last rows and Gram
+    matrices, and whether its length-scales may also be ``(tau, d)``."""
+
+    fn: ClassVar[Callable]
+    rows: ClassVar[Callable]
+    grams: ClassVar[Callable]
+    per_lag: ClassVar[bool]
+
+    def __call__(self, params, s1, s2):
+        return type(self).fn(params, s1, s2)
+
+    def amplitude(self, params):
+        return amplitude(params)
+
+    def check_params(self, params, *, dim, tau):
+        _check_lengthscale(params, dim, tau, type(self).per_lag)
+
+    def slot_rows(self, params, basis, x):
+        return type(self).rows(params, basis, x)
+
+    def slot_gram(self, params, basis):
+        return type(self).grams(params, basis)
+
+
+@dataclass(frozen=True)
+class RecursiveARD(_Given):
+    """The recursive ARD kernel over windows (paper eq. 2) as an object; parameters
+    :class:`RecursiveARDParams` (see :func:`recursive_ard`)."""
+
+    fn = recursive_ard
+    rows = recursive_ard_slot_rows
+    grams = recursive_ard_slot_gram
+    per_lag = False
+
+    def init_params(self, *, dim, tau, lengthscale=1.0, amplitude=0.1, rho=1.01, dtype=None):
+        return recursive_ard_params(lengthscale, amplitude, rho, dim=dim, dtype=dtype)
+
+
+@dataclass(frozen=True)
+class ARD(_Given):
+    """The plain ARD squared exponential over the flattened window as an object; parameters
+    :class:`ARDParams`, length-scales ``(d,)`` or ``(tau, d)`` (see :func:`ard`)."""
+
+    fn = ard
+    rows = ard_slot_rows
+    grams = ard_slot_gram
+    per_lag = True
+
+    def init_params(self, *, dim, tau, lengthscale=1.0, amplitude=0.1, rho=1.01, dtype=None):
+        del rho  # no temporal scale
+        return ard_params(lengthscale, amplitude, dim=dim, dtype=dtype)

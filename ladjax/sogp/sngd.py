@@ -61,25 +61,23 @@ class SNGDTransformState(NamedTuple):
     stopped: Bool[Array, ""]
 
 
-class SNGDState(NamedTuple):
-    """:class:`SNGD`'s state: the iterate, its average and the transformation's state.
+_ITERATE = [("theta", Float[Array, " n"]), ("average", Float[Array, " n"])]
+
+
+class SNGDState(
+    NamedTuple("_SNGDFields", _ITERATE + list(SNGDTransformState.__annotations__.items()))
+):
+    """:class:`SNGD`'s state: the iterate, its average and, flat after them, the fields of
+    :class:`SNGDTransformState`.
 
     Attributes:
         theta: ``(n,)`` current iterate.
         average: ``(n,)`` average of the iterates (the value the model uses).
-        grad_sum, fisher_sum, count, seen, n_steps, small_run, stopped: the fields of
+        grad_sum, fisher_sum, count, seen, n_steps, small_run, stopped: as in
             :class:`SNGDTransformState`.
     """
 
-    theta: Float[Array, " n"]
-    average: Float[Array, " n"]
-    grad_sum: Float[Array, " n"]
-    fisher_sum: Float[Array, "n n"]
-    count: Int[Array, ""]
-    seen: Int[Array, ""]
-    n_steps: Int[Array, ""]
-    small_run: Int[Array, ""]
-    stopped: Bool[Array, ""]
+    __slots__ = ()
 
     @property
     def transform(self) -> SNGDTransformState:
