@@ -42,8 +42,8 @@ def compiler_options() -> dict[str, str]:
 
     XLA's CPU backend hands some reductions to YNNPACK ("ynn fusions"). For the kernel rows
     of the mixtures (a sum over ``d = 19`` inputs for every BV of every expert) those run
-    about 1.5 x slower than XLA's own loops, so ladjax turns them off: a LAD step at
-    ``K_max = 50`` assists in 1.3 instead of 2.0 ms on the project's CPU. The options are
+    slower than XLA's own loops, so ladjax turns them off (the docs' *Performance* page
+    has the figures). The options are
     probed once (lazily, so importing ladjax does not start a JAX backend) and dropped where
     the installed jaxlib does not know them; set ``LADJAX_XLA_DEFAULTS=1`` to keep XLA's
     defaults. Pass them to your own ``jax.jit(..., compiler_options=compiler_options())``.

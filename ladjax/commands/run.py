@@ -74,7 +74,7 @@ def session_options(f):
                 type=click.Choice(["sim"]),
                 default="sim",
                 show_default=True,
-                help="Haptic backend (real Falcons: use the Python API, see the README).",
+                help="Haptic backend (real Falcons: the Python API; see the hardware tutorial).",
             ),
             click.option(
                 "--can",

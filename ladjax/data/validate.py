@@ -69,8 +69,8 @@ def check_array(
             )
         value = np_value
         # Host arrays are checked and converted in numpy and put on the device once: eager
-        # jnp (even jnp.asarray) compiles a small program for every new shape, 15-70 ms
-        # each. Python scalars keep jnp's weak type.
+        # jnp (even jnp.asarray) compiles a small program for every new shape. Python
+        # scalars keep jnp's weak type.
         host = np_value.ndim > 0 or dtype is not None
     if host:
         arr = value.astype(jax.dtypes.canonicalize_dtype(value.dtype), copy=False)

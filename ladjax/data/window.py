@@ -1,6 +1,6 @@
 """The window buffer: turns a stream of inputs ``u_t`` into ``tau x d`` windows.
 
-The window belongs to the *stream*, not to a learner (DESIGN §3.1): a model owns one buffer
+The window belongs to the *stream*, not to a learner: a model owns one buffer
 that advances once per observation, labelled or not, and every learner receives the finished
 window ``s_t = (u_{t-tau+1}, ..., u_t)`` as its input. Row 0 is the oldest input, row
 ``tau - 1`` the newest (the recursive kernel runs from the oldest lag to the newest).

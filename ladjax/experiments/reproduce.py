@@ -65,10 +65,11 @@ Table 1's 0.1 (m/s, rad/s). With 0.1 the regressor is so local in velocity that 
 shrinks towards the zero prior as soon as the chair's velocity leaves the demonstrated
 values by a tenth of a rad/s: in closed loop that feeds back (the chair turns slower, the
 state moves further from the data, the command shrinks further) and the chair stops in the
-first hard turn; test-phase angular RMSE is about 0.13 rad/s and 5-8 regressor experts are
-grown. With 1.0 (the When-to-Help column's value) one expert is grown, as in the paper, and
-RMSE and lap times match the paper's. ``ladjax reproduce --how-l-user 0.1 --assist-max-var
-off`` runs Table 1 and the paper's rule verbatim."""
+first hard turn, and the regressor grows several experts. With 1.0 (the When-to-Help
+column's value) one expert is grown, as in the paper, and RMSE and lap times match the
+paper's (the docs' *Reproducing the paper* page has both runs' figures).
+``ladjax reproduce --how-l-user 0.1 --assist-max-var off`` runs Table 1 and the paper's rule
+verbatim."""
 
 
 GATE_QUANTILE = 0.99
@@ -77,11 +78,11 @@ leaves policies that use the action's variance to future work, §4.3) is set fro
 demonstrations, never from the closed loop: each closed-loop model (trained on one
 demonstration) predicts the demonstrations it did not learn, and the gate is this quantile of
 the How-to-Help relative variance ``V[f] / sigma_f^2`` over their steps where the demonstrator
-helped. So the gate lets through 99 % of the demonstrator's assistance states, as a model
-trained on one demonstration sees them. With the paper's rule alone, in one to three of the
-20 Fig. 3a laps the model switches on at the end of the left turn L3, just before R1, with
-``p(h)`` barely past 0.5 and ``V[f]`` at 0.84-0.95 of the prior (README, Results; the 99 %
-level was chosen on seed 0 and checked on seeds 1 and 2).
+helped. So the gate lets through that share of the demonstrator's assistance states, as a
+model trained on one demonstration sees them. With the paper's rule alone, in a few of the
+Fig. 3a laps the model switches on at the end of the left turn L3, just before R1, with
+``p(h)`` barely past 0.5 and ``V[f]`` close to the prior (the docs' *Reproducing the paper*
+page; the quantile was chosen on seed 0 and checked on seeds 1 and 2).
 ``ladjax reproduce --assist-max-var off`` runs the paper's rule, ``--assist-max-var 0.7`` a
 fixed gate."""
 

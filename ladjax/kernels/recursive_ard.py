@@ -62,7 +62,7 @@ def ard(
 
 # Slot-last layout ``(..., tau, d, m)``: the sums over the ``d`` features are written out as
 # ``d`` elementwise terms. XLA's CPU backend vectorises a reduction over a non-minor axis
-# poorly; the unrolled sum runs across contiguous slots (about 2x faster for a Gram matrix at
+# poorly; the unrolled sum runs across contiguous slots (faster for a Gram matrix at
 # ``m = 51, tau = 10, d = 19``).
 def _slot_sq_dist(log_lengthscale, basis, x):
     """``sum_k ((basis[..., k, :] - x[:, k, None]) / l_k)^2``: ``(..., tau, m)`` for a slot-last
@@ -108,7 +108,7 @@ def recursive_ard_slot_rows(
     The same arithmetic as :func:`recursive_ard` over a ``(m, tau, d)`` basis (equal up to
     the order of the sum over ``d``), laid out so that the sum over the ``d`` features runs
     across contiguous slots: on a CPU this vectorises where the feature-minor layout does
-    not (about 3x faster at ``m = 51, tau = 10, d = 19``).
+    not (at ``m = 51, tau = 10, d = 19``).
     """
     return _recursion(params, _slot_sq_dist(params.log_lengthscale, basis, x), axis=-2)
 

@@ -1,4 +1,4 @@
-"""Online mixture of sparse-GP experts routed by online kernel k-means (paper §4.2, DESIGN §3.4).
+"""Online mixture of sparse-GP experts routed by online kernel k-means (paper §4.2).
 
 The experts are **one stacked pytree** with a leading ``K_max`` axis (the expert's ``init``
 ``vmap``ped over ``K_max``), on a CPU stored one buffer per dtype
@@ -138,20 +138,17 @@ class MixtureConfig:
             (precision-weighted combination of the active experts' latent posteriors).
         route_copy: keep a slot-last copy of the experts' bases for routing
             (``MixtureState.route_basis``). Default: on where JAX's default backend is a
-            CPU (:func:`default_route_copy`). On a CPU the copy makes routing about 3x
-            faster. On a GPU, routing from the experts' own feature-minor bases measured
-            about 2x faster than from the copy (H100, ``bench/bench_routing.py``), and
-            without the copy's upkeep (a transpose and a scatter per update) a whole LAD
-            sweep ran 18% faster (H200, ``bench/bench_sweep_scaling.py``). Only speed
+            CPU (:func:`default_route_copy`). On a CPU the copy makes routing faster. On
+            a GPU, routing from the experts' own feature-minor bases is the faster one
+            (``bench/bench_routing.py``), and it saves the copy's upkeep (a transpose and a
+            scatter per update; ``bench/bench_sweep_scaling.py``). Only speed
             depends on it: results agree up to the order of a sum.
         pack_experts: store the experts as a :class:`~ladjax.mixture.Stacked`, one buffer
             per dtype, instead of one stacked array per leaf. Default: on where JAX's
             default backend is a CPU (:func:`default_pack_experts`). On a CPU a LAD step
             then passes 26 arrays instead of 74 and reads or writes an expert with one
-            slice per dtype (K_max = 10 learning 0.88 -> 0.78 ms). On a GPU the per-leaf
-            layout measured a little faster (a LAD sweep on an H200, K_max = 10, 4,096
-            configurations, ``bench/bench_sweep_scaling.py``: 0.80 against 0.78 million
-            configuration-steps/s; 0.71 before the rows were aligned to 128 bytes). Only speed and
+            slice per dtype. On a GPU the per-leaf layout measured a little faster
+            (``bench/bench_sweep_scaling.py``; the docs' *Performance* page). Only speed and
             the number of state arrays depend on it: results are bit-identical.
     """
 
@@ -188,8 +185,8 @@ class MixtureState(NamedTuple):
         route_basis: ``(K, tau, d, M)`` every expert's BV windows with the slot axis last
             (``M = capacity + 1``): derived data, a copy of the experts' ``basis`` that
             :func:`update` keeps in step. Routing reduces each kernel row over the ``d``
-            features; with the slots minor that reduction vectorises (about 3x faster on a
-            CPU at the paper's sizes). Empty, ``(K, tau, d, 0)``, without a copy
+            features; with the slots minor that reduction vectorises (faster on a CPU at
+            the paper's sizes). Empty, ``(K, tau, d, 0)``, without a copy
             (``MixtureConfig.route_copy``): routing then reads the experts' bases. After
             editing ``experts`` by hand, call ``OnlineMixture.sync_routing``.
         w_gen: ``()`` traced expert-creation threshold in ``(0, 1]``.
@@ -236,7 +233,7 @@ def bv_sum(config: SOGPConfig, gp: SOGPState) -> Float[Array, ""]:
 
     Evaluates the kernel on the stored windows (not ``gp.gram``), so it is an independent
     check of the incremental bookkeeping; it goes through the slot-last Gram matrix, which
-    vectorises over the slots (about 2x faster on a CPU at the paper's sizes).
+    vectorises over the slots (faster on a CPU at the paper's sizes).
     """
     kp = gp.params.kernel
     rows = config.slot_gram_fn(kp, _slot_last(gp.basis))

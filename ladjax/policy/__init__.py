@@ -1,4 +1,4 @@
-"""The LAD model and shared-control policy (paper §3, §4.3, eq. 1; DESIGN §3.5).
+"""The LAD model and shared-control policy (paper §3, §4.3, eq. 1).
 
 Quick use::
 

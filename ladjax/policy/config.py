@@ -1,4 +1,4 @@
-"""Static configuration and traced hyper-parameters of the LAD model (paper Table 1, DESIGN §3.5).
+"""Static configuration and traced hyper-parameters of the LAD model (paper Table 1).
 
 :class:`LADConfig` is static and hashable: it fixes shapes (capacity, ``tau``, ``K_max``, the
 feature set) and code paths (adaptive experts or not, the rebuild rule), and it carries the
@@ -87,14 +87,14 @@ class LADConfig:
         how: initial values of the How-to-Help regressor experts (:data:`HOW_TO_HELP`).
         w_h: assistance threshold: assist iff ``p(h = 1 | x) > w_h`` (Table 1 "Assistance
             Threshold": 0.5).
-        eps: relative novelty threshold of the sparse GPs (not in Table 1; DESIGN §3.5: 1e-3).
+        eps: relative novelty threshold of the sparse GPs (not in Table 1; default 1e-3).
         with_assistant: include the assistant's own command ``x_A`` in the features
             (``d = 21`` instead of 19; the paper's simulation drops it).
         adapt: experts adapt their hyper-parameters online by SNGD (OIESGP, the paper's
             model); ``False`` keeps Table 1's values fixed (cheaper).
         sngd: natural-gradient settings of the adaptive experts.
         rebuild: how an adaptive expert follows a hyper-parameter step (``"bvs"``: the exact
-            GP on its BVs, DESIGN §3.3; ``"sites"``: keep what every sample contributed).
+            GP on its BVs; ``"sites"``: keep what every sample contributed).
         combine: mixture prediction rule, ``"wta"`` (paper eq. 8) or ``"precision"``.
         route_copy: the mixtures keep a slot-last copy of their experts' bases for routing
             (:class:`ladjax.mixture.MixtureConfig`): faster on a CPU; ``False`` routes from
@@ -118,7 +118,8 @@ class LADConfig:
             in the Fig. 3a closed loop (models after one demonstration) ``0.5`` also cut the
             takeovers off mid-turn, while ``0.7`` kept them and stopped the early takeovers
             at the end of a left turn (``ladjax reproduce`` sets it from the demonstrations,
-            :func:`ladjax.experiments.reproduce.calibrate_gate`; README, Results).
+            :func:`ladjax.experiments.reproduce.calibrate_gate`; see the docs' *Reproducing
+            the paper* page).
     """
 
     capacity: int = 50

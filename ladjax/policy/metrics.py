@@ -1,4 +1,4 @@
-"""Evaluation metrics for the LAD policy (DESIGN §3.5): AUC, RMSE, NLPD, precision/recall.
+"""Evaluation metrics for the LAD policy: AUC, RMSE, NLPD, precision/recall.
 
 Every metric is a pure function of arrays whose **leading axis indexes samples** (``N``), so
 it can be jitted and vmapped over a batch of runs or configurations. Each takes an optional

@@ -7,10 +7,11 @@ goes to the actuators, and, when a :class:`~ladjax.data.Label` is given, learns 
 (*after* predicting, so outputs are prequential). The same function runs in simulation,
 replay (``lax.scan``), sweeps (``vmap``) and on live hardware.
 
-Policy (DESIGN §3.5): assist iff both mixtures have at least one expert and
-``p(h = 1 | x) > W_h`` (strictly: far from all data ``p = 0.5``), and the input was finite.
-The assistive command is the regressor's mean; otherwise the user's command passes through.
-A command that is not finite is replaced by zero velocity (the chair stops).
+Policy (see the docs' *How it works › The LAD policy* page): assist iff both mixtures have
+at least one expert and ``p(h = 1 | x) > W_h`` (strictly: far from all data ``p = 0.5``),
+and the input was finite. The assistive command is the regressor's mean; otherwise the
+user's command passes through. A command that is not finite is replaced by zero velocity
+(the chair stops).
 
 Learning: the classifier learns from every labelled sample (target ``+1`` if ``h`` else
 ``-1``), the regressor only when ``h = 1`` (target ``a``). A non-finite observation is held
@@ -253,7 +254,7 @@ def step(
         # Nor is a sample on which a mixture's own prediction came out non-finite. Making the
         # targets depend on the predictions also orders every read of the experts before
         # their in-place update: without it XLA copies both mixtures' bases and covariances
-        # (about 12 MB at K_max = 50) on every learning step. Every output read from the
+        # (megabytes at Table 1's sizes) on every learning step. Every output read from the
         # experts counts, the regressor's noise included: one left out costs a copy of the
         # whole float32 buffer of the regressor's experts (``ladjax.mixture.Stacked``).
         y = jnp.where(jnp.isfinite(out.help_score), y, jnp.nan)
@@ -353,7 +354,7 @@ def _assist(config: LADConfig, state: LADState, obs: Observation) -> tuple[_Push
 
     Every other leaf of the new state is the input's own (checked while tracing), so a
     jitted call need not produce, or copy, the experts: a jitted function pays for each
-    array it returns (about 1 µs each on a CPU, for the 26 of a LAD state) and, without
+    array it returns (a fixed cost for each of the state's arrays) and, without
     donation, copies every one of them.
     """
     new, out = step(config, state, obs)
@@ -374,9 +375,8 @@ def lad(config: LADConfig | None = None, *, donate: bool = False, **changes) -> 
 
     ``step`` runs one of two jitted programs. With a label it is :func:`step` itself. Without
     one it writes only the window and two counters and hands the rest of the state back as
-    it came in, so assisting never copies or re-creates the experts, donated or not (at
-    ``K_max = 50`` on the README's benchmark CPU, 0.64 -> 0.59 ms a call donated and
-    1.1 -> 0.54 ms undonated). Both give the same state and outputs as :func:`step`.
+    it came in, so assisting never copies or re-creates the experts, donated or not (the
+    docs' *Performance* page has the figures). Both give the same state and outputs as :func:`step`.
 
     Args:
         donate: let the learning ``step`` reuse the input state's buffers for the new state

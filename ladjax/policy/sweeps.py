@@ -94,8 +94,8 @@ def grid(
             raise ValueError(f"{n}: expected at least one value to sweep")
     combos = list(itertools.product(*lists)) if names else [()]
     # Stacked on the host and put on the device once: a jnp.stack of C device arrays per
-    # leaf compiled a C-operand concatenation (14 s for C = 4,096 on a CPU; a GPU sweep of
-    # 16,384 configurations did not get past it in 7 minutes).
+    # leaf compiled a C-operand concatenation whose compile time grows with C (at many
+    # thousands of configurations it dominated the sweep).
     experts: dict = {}
     rows = [
         config.replace(**dict(zip(names, c, strict=True))).host_params(dtype, experts)
@@ -360,16 +360,15 @@ def sweep(
         devices: devices to shard the ``C`` axis over (default all).
         keep_states: also return the ``C`` trained models (``SweepResult.states``; pick one
             with ``result.state(i)`` to save or run it). They stay on the devices, sharded
-            like the sweep: at ``K_max = 10`` in float32, 1.5 MB a configuration (2.3 MB
-            with a CPU's routing copy), so leave this off for sweeps of many thousands of
+            like the sweep, each the size of one model's state (more with a CPU's routing
+            copy), so leave this off for sweeps of many thousands of
             configurations unless they fit.
         chunk: at most this many configurations a call (but at least one a device); a
             larger sweep runs as the fewest successive calls this allows, all of one size
             (rounded up to a multiple of the device count, the last call padded), so that
             they share one compile. The results are those of one call. Use it for sweeps
-            whose models do not fit the devices at once (1.5 MB a configuration at
-            ``K_max = 10``), or to run at a device's best size: one H100 ran 16,384
-            configurations a call 5% faster than 32,768 (README, GPU). With
+            whose models do not fit the devices at once, or to run at a
+            device's best size (the docs' *Performance* page has measured sizes). With
             ``keep_states`` every call's models stay on the devices, so chunks then save no
             memory. ``None``: every configuration in one call.
         progress: called with the number of configurations finished after each call (for

@@ -184,7 +184,7 @@ def episode_params(
     n_laps: int = 1,
     seed: int | Array = 0,
 ) -> EpisodeParams:
-    """Parameters of one episode, validated (the paper's defaults, DESIGN §4).
+    """Parameters of one episode, validated (the paper's defaults).
 
     Args:
         condition: one of :data:`CONDITIONS`.

@@ -8,7 +8,7 @@ right turns are gentle bends (radius 2-4 m) that the driver takes close to the i
 clamp rate, so that under the impairment they look, from the command alone, like the start
 of a hard turn (paper §5.3) but cost little time.
 
-Course arithmetic (DESIGN §4): each radian of right turning done at the 0.15 rad/s clamp
+Course arithmetic: each radian of right turning done at the 0.15 rad/s clamp
 instead of the driver's 0.5 rad/s costs ``1/0.15 - 1/0.5 = 4.67 s``. On Fig. 3a the two
 hard turns R1, R2 are 110 degrees each (the notch's sides lean 20 degrees); the driver does
 about 100 degrees of each at its full turn rate (the rest while approaching and leaving),

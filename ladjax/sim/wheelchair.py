@@ -2,7 +2,7 @@
 
 The chair is one body on three planar joints (slide ``x``, slide ``y``, hinge ``yaw``) with
 gravity and contacts off, so ``mjx.step`` only integrates the velocities the drive sets
-(about 20 times cheaper than wheels with contacts, DESIGN §4). The drive's acceleration
+(much cheaper than wheels with contacts). The drive's acceleration
 limits live in :mod:`ladjax.sim.env`. A forward laser of :data:`N_LASER` segments sits at the
 front: sites ``laser_00`` .. ``laser_14`` cast along their ``+z`` axes, right-most first,
 spread evenly over :data:`LASER_FOV_DEG`.

@@ -1,4 +1,4 @@
-"""Scalar update coefficients of the sparse online GP (DESIGN §3.2).
+"""Scalar update coefficients of the sparse online GP (docs: *How it works › Sparse online GP*).
 
 For a new target ``y`` with prior predictive latent ``N(mu, s2)``, ``q`` and ``r`` are the
 first and second derivatives in ``mu`` of the log averaged likelihood

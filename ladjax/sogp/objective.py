@@ -1,4 +1,6 @@
-"""The per-step objective of hyper-parameter adaptation (DESIGN §3.3).
+"""The per-step objective of hyper-parameter adaptation.
+
+See the docs' *How it works › Hyper-parameter adaptation* page for the derivation.
 
 The log predictive density of the incoming target *before* the update, as a function of the
 hyper-parameters: ``log N(y; mu, s2 + sigma_n^2)`` for regression, ``log Phi(y mu /

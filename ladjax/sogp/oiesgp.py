@@ -1,4 +1,4 @@
-"""OIESGP: the sparse online GP with online hyper-parameter adaptation by SNGD (DESIGN §3.3).
+"""OIESGP: the sparse online GP with online hyper-parameter adaptation by SNGD.
 
 One learner over windows for regression (all kernel hyper-parameters and the noise adapt)
 and classification (the length-scales and ``sigma_f^2`` adapt; probit predictions are

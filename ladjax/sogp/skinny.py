@@ -1,8 +1,8 @@
 """Products of a square matrix with a matrix of few columns (the ``(M, p)`` means and targets).
 
 XLA's CPU backend runs a matrix product with an ``(M, p)`` operand through its general matrix
-multiply, whose fixed cost is that of a square product: at ``M = 51``, ``p = 2`` about 20 µs,
-against about 1.5 µs for each matrix-vector product. Written one column at a time the products
+multiply, whose fixed cost is that of a square product, many times that of a matrix-vector
+product at the sizes ladjax uses (``M = 51``, ``p = 2``). Written one column at a time the products
 stay matrix-vector products (on a GPU they fuse alike).
 """
 

@@ -1,4 +1,6 @@
-"""Stochastic natural gradient (SNGD) ascent on log hyper-parameters (DESIGN §3.3).
+"""Stochastic natural gradient (SNGD) ascent on log hyper-parameters.
+
+See the docs' *How it works › Hyper-parameter adaptation* page for the mathematics.
 
 An optax-style transformation over a flat parameter vector ``theta`` (use
 ``jax.flatten_util.ravel_pytree`` for pytrees): ``init(theta) -> SNGDState`` and

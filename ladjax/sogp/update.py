@@ -1,4 +1,4 @@
-"""The sparse online GP update (Csato & Opper 2002; DESIGN §3.2) on fixed-shape state.
+"""The sparse online GP update (Csato & Opper 2002) on fixed-shape state.
 
 Numerics (float32 is the default for speed):
 

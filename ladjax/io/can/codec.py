@@ -111,8 +111,8 @@ class _Layout(NamedTuple):
 def _layouts() -> tuple[dict[str, _Layout], dict[int, _Layout]]:
     """Bit layouts of every message, taken from the DBC through cantools.
 
-    Packing with these layouts (integer shifts) is about 50 times faster than
-    ``cantools``' generic ``encode``/``decode``, which matters at 100 Hz in Python. Only
+    Packing with these layouts (integer shifts) is much faster than ``cantools``'
+    generic ``encode``/``decode``, which matters at 100 Hz in Python. Only
     little-endian signals are used by ``chair.dbc``; anything else is rejected at load.
     """
     by_name, by_id = {}, {}

@@ -1,4 +1,4 @@
-"""The Falcon's 16-byte serial frame (DESIGN §5), both directions, and a resyncing parser.
+"""The Falcon's 16-byte serial frame, both directions, and a resyncing parser.
 
 Layout of one frame::
 
