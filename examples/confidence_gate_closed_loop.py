@@ -15,7 +15,7 @@ did not learn: each model predicts the demonstrations other than its own (test m
 ``W_h`` of the grid with the highest pooled F1 of ``p > W_h`` against the demonstrator's
 ``h`` drives one more closed-loop row (gate off):
 
-    python examples/confidence_gate_closed_loop.py --held-out-w-h  # the README's table, ~12 min
+    python examples/confidence_gate_closed_loop.py --held-out-w-h  # the docs' table (minutes)
     python examples/confidence_gate_closed_loop.py --gates off auto 0.7 --seed 1
     python examples/confidence_gate_closed_loop.py --gates off auto --laps 4 --demos 3
 

@@ -7,11 +7,12 @@ table, plots experts grown and test AUC against w_gen, and saves the trained mod
 configuration with the best test AUC (``keep_states=True``, ``result.state(i)``), which
 ``ladjax.policy.load_model`` reads back.
 
-With the unit-variance distance of DESIGN §3.4, ``d_k`` lies in ``[0, 2]`` and an expert whose
-basis vectors are spread out (mean similarity ``S_k / m_k^2`` small) is never farther than
-about ``1 + S_k / m_k^2`` from anything, so ``exp(-d_k) < w_gen`` can only fire for ``w_gen``
-above about ``exp(-1.2) = 0.30``. On this course the count goes from one expert to ``K_max``
-between about 0.32 and 0.37; Table 1's 0.4 sits past the top of that range.
+With the unit-variance distance of paper eq. 7 (see the docs' *Mixture of experts* page),
+``d_k`` lies in ``[0, 2]`` and an expert whose basis vectors are spread out (mean similarity
+``S_k / m_k^2`` small) is never farther than about ``1 + S_k / m_k^2`` from anything, so
+``exp(-d_k) < w_gen`` can only fire for ``w_gen`` above about ``exp(-1.2) = 0.30``. On this
+course the count goes from one expert to ``K_max`` between about 0.32 and 0.37; Table 1's 0.4
+sits past the top of that range.
 
     python examples/expert_threshold_sweep.py [--demos 3] [--w-gen 0.3 0.33 ...] [--out DIR]
 """

@@ -218,13 +218,16 @@ def build_hardware_session(
     """Wire a real session: two Falcons over FTDI, the chair over any python-can interface.
 
     Args:
-        step, state: the policy and its initial state, as for
-            :class:`~ladjax.io.runner.Runner` (``None, None``: an untrained Table 1 LAD model;
-            a :class:`~ladjax.policy.LADModel` and a learned state to assist).
+        step: the policy, as for :class:`~ladjax.io.runner.Runner` (``None`` with
+            ``state=None``: an untrained Table 1 LAD model; a
+            :class:`~ladjax.policy.LADModel` with a learned state to assist).
+        state: the policy's initial state (see ``step``).
         firmware: path to *your* Falcon firmware file (ladjax ships none).
         laser: ``() -> (15,)`` laser ranges [m] (e.g. fed from a ROS subscriber).
-        can_interface, can_channel: python-can interface and channel of the chair.
-        user_index, demonstrator_index: FTDI device indices (``None``: no demonstrator).
+        can_interface: python-can interface of the chair.
+        can_channel: python-can channel of the chair.
+        user_index: FTDI device index of the user's Falcon.
+        demonstrator_index: FTDI device index of the demonstrator's (``None``: none).
         record: MCAP output path (threaded recorder), or ``None``.
         config: runner configuration (mode, rates, timeouts).
         limited: apply the impairment and the limited-control gain (paper §6.1.2).

@@ -78,7 +78,8 @@ class SimChair:
         pose: initial ``(x [m], y [m], heading [rad])``.
         max_accel: ``(linear [m/s^2], angular [rad/s^2])`` limits.
         command_timeout: the chair's own watchdog [s].
-        odom_period, heartbeat_period: transmit periods [s].
+        odom_period: odometry transmit period [s].
+        heartbeat_period: heartbeat transmit period [s].
         silent_after: stop sending heartbeats/odometry after this time [s] (fault injection).
     """
 
