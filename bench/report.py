@@ -36,6 +36,8 @@ CURRENT = {
     ],
     "sim": ["bench_sim_cpu_cpu.json", "bench_sim_gpu_NVIDIA_H100_80GB_HBM3.json"],
     "runner": "bench_runner_lad_variants.json",
+    # the variants' summary keeps no machine record; one of its runs' own files does
+    "runner_machine": "bench_runner_lad_rt_pipeline.json",
 }
 """Benchmark -> the file (or files) in ``bench/results/`` that the page reports."""
 
@@ -316,16 +318,19 @@ def _sweep(results: Path, plt) -> tuple[list[str], dict[str, object]]:
                     f"{s['configs']:,}",
                     _fmt(s["config_steps_per_s"]),
                     f"{s['median_auc_test']:.4f}",
-                    f"`{name}`",
                 ]
             )
             points.setdefault((gpu, k_max), []).append((s["configs"], s["config_steps_per_s"]))
     lines += _table(
-        ["GPU", "K_max", "configurations", "configuration-steps/s", "median test AUC", "file"], rows
+        ["GPU", "K_max", "configurations", "configuration-steps/s", "median test AUC"], rows
     )
     first = _load(results, CURRENT["sweep_gpu"][0])
     versions = _machine_of(first).get("versions", {})
-    lines += [f"*JAX {versions.get('jax', '?')}, float32.*", ""]
+    files = ", ".join(f"`bench/results/{name}`" for name in CURRENT["sweep_gpu"])
+    lines += [
+        f"*Measured on one GPU each, as named; JAX {versions.get('jax', '?')}; float32; {files}.*",
+        "",
+    ]
     fig, ax = plt.subplots(figsize=(5.5, 3.4))
     for (gpu, k_max), pts in sorted(points.items()):
         ax.semilogx(*zip(*sorted(pts), strict=True), "o-", label=f"{gpu}, K_max = {k_max}")
@@ -418,7 +423,9 @@ def _runner(results: Path) -> list[str]:
         ],
         rows,
     )
-    return [*lines, machine_line(data, CURRENT["runner"]), ""]
+    machine = _load(results, CURRENT["runner_machine"])
+    line = machine_line(machine, CURRENT["runner_machine"])
+    return [*lines, f"{line} The table is `bench/results/{CURRENT['runner']}`.", ""]
 
 
 def render(results: Path, image_dir: str = "performance") -> tuple[str, dict[str, bytes]]:

@@ -98,7 +98,7 @@ class LADConfig:
         combine: mixture prediction rule, ``"wta"`` (paper eq. 8) or ``"precision"``.
         route_copy: the mixtures keep a slot-last copy of their experts' bases for routing
             (:class:`ladjax.mixture.MixtureConfig`): faster on a CPU; ``False`` routes from
-            the bases themselves, faster on a GPU (a LAD sweep 18% faster on an H200).
+            the bases themselves, faster on a GPU.
             ``None`` (default): decided where the model is built, on where JAX's default
             backend is a CPU (:func:`ladjax.mixture.default_route_copy`). Speed only: the
             results agree up to the order of a sum.

@@ -18,9 +18,9 @@ demonstrations, so they stay unbatched inside the ``vmap``; the experts' SNGD/re
 predicate is then a real branch rather than a select that would run every rebuild on every
 step.
 
-**Compilation on a GPU.** With XLA's default GPU autotuning the first call of a sweep took
-minutes on an H100 (XLA warns of very slow compiles of loop fusions); with
-``XLA_FLAGS=--xla_gpu_autotune_level=0`` set before JAX starts it took 17 s.
+**Compilation on a GPU.** With XLA's default GPU autotuning the first call of a sweep can
+compile for minutes (XLA warns of very slow compiles of loop fusions); set
+``XLA_FLAGS=--xla_gpu_autotune_level=0`` before JAX starts to bring it down to seconds.
 """
 
 from __future__ import annotations
@@ -223,8 +223,8 @@ def _sweep(
 
     # Training is scored on When-to-Help alone (auc_train), so its steps leave out the
     # How-to-Help prediction and route the regressor only where it learns (h = 1). Routing
-    # reads every basis vector of both mixtures on every step; in the benchmark's
-    # demonstrations 70 % of the training steps have h = 0.
+    # reads every basis vector of both mixtures on every step, and in a typical
+    # demonstration most training steps have h = 0.
     learn = scored(batched_step(config, how_outputs=False))
     states = _batched_init(config, params)
     states, out_train = _scan_demos(learn, states, train, True, config.tau, config.dim)
