@@ -13,6 +13,7 @@ hooks:
 
 exclude_docs: |
   hooks.py
+  griffe_rst.py
   performance-log.md
 
 validation:
@@ -88,6 +89,8 @@ plugins:
           paths: ["."]
           options:
             docstring_style: google
+            extensions:
+              - docs/griffe_rst.py:RstToMarkdown
             docstring_options:
               warn_missing_types: false
             show_source: false

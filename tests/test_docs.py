@@ -51,6 +51,9 @@ def test_site_builds_strict_with_every_part(site):
     api = (site / "api" / "sogp" / "index.html").read_text()
     assert "ladjax.sogp.update" in api  # generated from the docstrings
     assert "Sparse online Gaussian processes" in api
+    for page in (site / "api").rglob("*.html"):  # Sphinx roles and "::" rewritten
+        html = page.read_text()
+        assert ":func:`" not in html and ":class:`" not in html and "::</p>" not in html, page
     perf = (site / "performance" / "index.html").read_text()
     pngs = sorted(p.name for p in (site / "performance").glob("*.png"))
     assert pngs and all(f"performance/{p}" in perf or p in perf for p in pngs)
@@ -85,6 +88,11 @@ def _mini_project(tmp_path: Path, page: str, module: str) -> Path:
         if isinstance(plugin, dict) and "mkdocstrings" in plugin:
             python = plugin["mkdocstrings"]["handlers"]["python"]
             python["paths"] = [str(src), str(ROOT)]
+            options = python.get("options", {})
+            options["extensions"] = [  # local griffe extensions, named from the repository
+                str(ROOT / e) if isinstance(e, str) and ".py" in e else e
+                for e in options.get("extensions", [])
+            ]
         plugins.append(plugin)
     mini = {
         "site_name": "mini",
@@ -105,7 +113,9 @@ def _mini_project(tmp_path: Path, page: str, module: str) -> Path:
 
 GOOD_MODULE = '''
 def scale(x: float, factor: float = 2.0) -> float:
-    """Multiply.
+    """Multiply, as :func:`~minimod.scale` says; for example::
+
+        scale(1.0)
 
     Args:
         x: the value [m].
