@@ -214,3 +214,12 @@ def test_performance_report_refuses_to_overwrite(tmp_path):
         for one in [name] if isinstance(name, str) else name:
             assert f"bench/results/{one}" in page or f"`{one}`" in page
     assert report.main(["--out", str(tmp_path)]) == 1  # index.md exists now
+
+
+def test_readme_links_resolve():
+    missing = [
+        link
+        for link in re.findall(r"\]\(([^)#\s]+)", README)
+        if not link.startswith(("http://", "https://")) and not (ROOT / link).exists()
+    ]
+    assert not missing, f"README.md links to missing files: {missing}"
