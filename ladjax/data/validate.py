@@ -69,8 +69,8 @@ def check_array(
             )
         value = np_value
         # Host arrays are checked and converted in numpy and put on the device once: eager
-        # jnp (even jnp.asarray) compiles a small program for every new shape, 15-70 ms
-        # each. Python scalars keep jnp's weak type.
+        # jnp (even jnp.asarray) compiles a small program for every new shape. Python
+        # scalars keep jnp's weak type.
         host = np_value.ndim > 0 or dtype is not None
     if host:
         arr = value.astype(jax.dtypes.canonicalize_dtype(value.dtype), copy=False)
@@ -242,3 +242,25 @@ def require_positive(name: str, value, units: str = "") -> np.ndarray:
             f"{name}: must be finite and > 0{' (' + units + ')' if units else ''}, got {value!r}"
         )
     return arr
+
+
+def observation(
+    velocity,
+    command,
+    laser,
+    assistant_command=None,
+) -> Observation:
+    """Build an :class:`Observation` from plain arrays (validated by :func:`validate_observation`).
+
+    Args:
+        velocity: ``(..., 2)`` measured ``(v_x [m/s], v_theta [rad/s])``.
+        command: ``(..., 2)`` user command ``(u_x [m/s], u_theta [rad/s])``.
+        laser: ``(..., 15)`` laser ranges [m].
+        assistant_command: optional ``(..., 2)`` assistant command.
+    """
+    obs = Observation(
+        user=UserState(velocity=velocity, command=command),
+        environment=EnvironmentState(laser=laser),
+        assistant=None if assistant_command is None else AssistantState(command=assistant_command),
+    )
+    return validate_observation(obs)

@@ -20,6 +20,7 @@ from ladjax.io.clock import Clock, ManualClock, MonotonicClock
 from ladjax.io.falcon import FalconDevice, FtdiTransport, LinkFaults, ScriptedHand, SimFirmware
 from ladjax.io.haptics import CommandMap, PairedControllers
 from ladjax.io.mcap_write import Recorder
+from ladjax.io.realtime import safe_stop_signals, signals_deferred
 from ladjax.io.runner import HapticLoop, Runner, RunnerConfig
 from ladjax.policy import LADModel
 
@@ -40,6 +41,7 @@ class SimSessionConfig:
         realtime: wall-clock loops with a force-loop thread; else lockstep simulated time.
         channel: virtual CAN channel (default: a fresh unique name).
         record: MCAP output path, or ``None``.
+        overwrite: replace an existing ``record`` file (once the new one is finished).
         cycle: period of the scripted lap pattern [s].
         user_faults, demonstrator_faults: link faults for the two Falcons.
         chair_silent_after: the chair stops sending (heartbeat loss) at this time [s].
@@ -52,6 +54,7 @@ class SimSessionConfig:
     realtime: bool = False
     channel: str | None = None
     record: str | None = None
+    overwrite: bool = False
     cycle: float = 12.0
     user_faults: LinkFaults | None = None
     demonstrator_faults: LinkFaults | None = None
@@ -145,7 +148,7 @@ def build_sim_session(
             "learner_hz": cfg.runner.learner_hz,
             "backend": "sim",
         }
-        rec = Recorder(cfg.record, meta, threaded=cfg.realtime)
+        rec = Recorder(cfg.record, meta, threaded=cfg.realtime, overwrite=cfg.overwrite)
     haptics = HapticLoop(
         user,
         demo,
@@ -183,18 +186,20 @@ def run_sim_session(
     ``step`` and ``state`` as in :func:`build_sim_session` (default: an untrained Table 1
     LAD model); the learned state is ``runner.state``."""
     runner, chair = build_sim_session(cfg, step, state, clock)
-    try:
-        if cfg.realtime:
-            runner.run_realtime(cfg.duration)
-        else:
-            runner.run_lockstep(cfg.duration)
-    finally:
+    with safe_stop_signals():  # SIGTERM/SIGHUP: the Ctrl-C path, the file finished
         try:
-            summary = runner.close()
-            chair.tick()
+            if cfg.realtime:
+                runner.run_realtime(cfg.duration)
+            else:
+                runner.run_lockstep(cfg.duration)
         finally:
-            for bus in (runner.link.bus, chair.bus):
-                bus.shutdown()
+            with signals_deferred():
+                try:
+                    summary = runner.close()
+                    chair.tick()
+                finally:
+                    for bus in (runner.link.bus, chair.bus):
+                        bus.shutdown()
     summary["chair"] = {
         "pose": chair.pose.tolist(),
         "velocity": chair.velocity.tolist(),
@@ -223,13 +228,16 @@ def build_hardware_session(
     """Wire a real session: two Falcons over FTDI, the chair over any python-can interface.
 
     Args:
-        step, state: the policy and its initial state, as for
-            :class:`~ladjax.io.runner.Runner` (``None, None``: an untrained Table 1 LAD model;
-            a :class:`~ladjax.policy.LADModel` and a learned state to assist).
+        step: the policy, as for :class:`~ladjax.io.runner.Runner` (``None`` with
+            ``state=None``: an untrained Table 1 LAD model; a
+            :class:`~ladjax.policy.LADModel` with a learned state to assist).
+        state: the policy's initial state (see ``step``).
         firmware: path to *your* Falcon firmware file (ladjax ships none).
         laser: ``() -> (15,)`` laser ranges [m] (e.g. fed from a ROS subscriber).
-        can_interface, can_channel: python-can interface and channel of the chair.
-        user_index, demonstrator_index: FTDI device indices (``None``: no demonstrator).
+        can_interface: python-can interface of the chair.
+        can_channel: python-can channel of the chair.
+        user_index: FTDI device index of the user's Falcon.
+        demonstrator_index: FTDI device index of the demonstrator's (``None``: none).
         record: MCAP output path (threaded recorder), or ``None``.
         config: runner configuration (mode, rates, timeouts).
         limited: apply the impairment and the limited-control gain (paper §6.1.2).

@@ -1,4 +1,4 @@
-"""Online mixture of sparse-GP experts routed by online kernel k-means (paper §4.2, DESIGN §3.4).
+"""Online mixture of sparse-GP experts routed by online kernel k-means (paper §4.2).
 
 The experts are **one stacked pytree** with a leading ``K_max`` axis (the expert's ``init``
 ``vmap``ped over ``K_max``), on a CPU stored one buffer per dtype
@@ -46,7 +46,6 @@ from jaxtyping import Array, Bool, Float, Int
 from ladjax._branch import cond_or_keep
 from ladjax._compat import is_tracer
 from ladjax._jit import LazyJit, fixed_scalar
-from ladjax.kernels import amplitude
 from ladjax.mixture.stacked import Stacked
 from ladjax.sogp.config import SOGPConfig
 from ladjax.sogp.learner import SparseOnlineGP
@@ -139,20 +138,17 @@ class MixtureConfig:
             (precision-weighted combination of the active experts' latent posteriors).
         route_copy: keep a slot-last copy of the experts' bases for routing
             (``MixtureState.route_basis``). Default: on where JAX's default backend is a
-            CPU (:func:`default_route_copy`). On a CPU the copy makes routing about 3x
-            faster. On a GPU, routing from the experts' own feature-minor bases measured
-            about 2x faster than from the copy (H100, ``bench/bench_routing.py``), and
-            without the copy's upkeep (a transpose and a scatter per update) a whole LAD
-            sweep ran 18% faster (H200, ``bench/bench_sweep_scaling.py``). Only speed
+            CPU (:func:`default_route_copy`). On a CPU the copy makes routing faster. On
+            a GPU, routing from the experts' own feature-minor bases is the faster one
+            (``bench/bench_routing.py``), and it saves the copy's upkeep (a transpose and a
+            scatter per update; ``bench/bench_sweep_scaling.py``). Only speed
             depends on it: results agree up to the order of a sum.
         pack_experts: store the experts as a :class:`~ladjax.mixture.Stacked`, one buffer
             per dtype, instead of one stacked array per leaf. Default: on where JAX's
             default backend is a CPU (:func:`default_pack_experts`). On a CPU a LAD step
             then passes 26 arrays instead of 74 and reads or writes an expert with one
-            slice per dtype (K_max = 10 learning 0.88 -> 0.78 ms). On a GPU the per-leaf
-            layout measured a little faster (a LAD sweep on an H200, K_max = 10, 4,096
-            configurations, ``bench/bench_sweep_scaling.py``: 0.80 against 0.78 million
-            configuration-steps/s; 0.71 before the rows were aligned to 128 bytes). Only speed and
+            slice per dtype. On a GPU the per-leaf layout measured a little faster
+            (``bench/bench_sweep_scaling.py``; the docs' *Performance* page). Only speed and
             the number of state arrays depend on it: results are bit-identical.
         spawn_test: what the expert-creation test compares with ``-log w_gen``: ``"eq7"``
             (default, the paper) the eq. 7 distance ``d_k``; ``"spread"`` its excess over
@@ -196,8 +192,8 @@ class MixtureState(NamedTuple):
         route_basis: ``(K, tau, d, M)`` every expert's BV windows with the slot axis last
             (``M = capacity + 1``): derived data, a copy of the experts' ``basis`` that
             :func:`update` keeps in step. Routing reduces each kernel row over the ``d``
-            features; with the slots minor that reduction vectorises (about 3x faster on a
-            CPU at the paper's sizes). Empty, ``(K, tau, d, 0)``, without a copy
+            features; with the slots minor that reduction vectorises (faster on a CPU at
+            the paper's sizes). Empty, ``(K, tau, d, 0)``, without a copy
             (``MixtureConfig.route_copy``): routing then reads the experts' bases. After
             editing ``experts`` by hand, call ``OnlineMixture.sync_routing``.
         w_gen: ``()`` traced expert-creation threshold in ``(0, 1]``.
@@ -244,15 +240,16 @@ def bv_sum(config: SOGPConfig, gp: SOGPState) -> Float[Array, ""]:
 
     Evaluates the kernel on the stored windows (not ``gp.gram``), so it is an independent
     check of the incremental bookkeeping; it goes through the slot-last Gram matrix, which
-    vectorises over the slots (about 2x faster on a CPU at the paper's sizes).
+    vectorises over the slots (faster on a CPU at the paper's sizes).
     """
     kp = gp.params.kernel
     rows = config.slot_gram_fn(kp, _slot_last(gp.basis))
     mask = gp.active[:, None] & gp.active[None, :]
-    return jnp.sum(jnp.where(mask, rows, 0.0)) / amplitude(kp)
+    return jnp.sum(jnp.where(mask, rows, 0.0)) / config.amplitude_fn(kp)
 
 
 def _bv_sum_step(
+    config: SOGPConfig,
     s: Float[Array, ""],
     gp_old: SOGPState,
     gp_new: SOGPState,
@@ -262,6 +259,7 @@ def _bv_sum_step(
     """``S`` after one GP update, in ``O(M)``, from kernel values the update already holds.
 
     Args:
+        config: the experts' static config (its kernel).
         s: ``S`` before the update.
         gp_old: the GP state before the update (its kernel parameters were used).
         gp_new: the GP state after the update, before any rebuild (a rebuild recomputes
@@ -279,7 +277,7 @@ def _bv_sum_step(
     i = jnp.maximum(d, 0)
     # K_B's row i holds k(b_i, b_j) under gp_old's parameters for every slot j of the
     # enlarged set: the kernel row of the deleted BV need not be evaluated again.
-    row = gp_new.gram[i] / amplitude(gp_old.params.kernel)
+    row = gp_new.gram[i] / config.amplitude_fn(gp_old.params.kernel)
     others = act & (jnp.arange(act.shape[0]) != i)
     removed = 2.0 * jnp.sum(jnp.where(others, row, 0.0)) + 1.0
     return s - jnp.where(d >= 0, removed, 0.0)
@@ -386,7 +384,7 @@ def _kernel_rows(expert: _Expert, state: MixtureState, x, bound=None) -> Float[A
         rows_fn, bases = feature_minor_rows, gp.basis
 
     def one(kp, basis, act):
-        return jnp.where(act, rows_fn(kp, basis, x) / amplitude(kp), 0.0)
+        return jnp.where(act, rows_fn(kp, basis, x) / cfg.amplitude_fn(kp), 0.0)
 
     lead = (gp.params.kernel, bases, gp.active)
     if bound is None:
@@ -513,7 +511,7 @@ def update(
     old = _take(state.experts, k)
     new, einfo = expert.update(old, x, y, step)
     ginfo = expert.gp_info(einfo)
-    s = _bv_sum_step(state.bv_sum[k], expert.gp(old), expert.gp(new), k_x[k], ginfo)
+    s = _bv_sum_step(cfg, state.bv_sum[k], expert.gp(old), expert.gp(new), k_x[k], ginfo)
     rebuilt = expert.rebuilt(einfo)
     if rebuilt is not None:
         # Branch on the shared schedule where there is one: under ``vmap`` over
@@ -530,6 +528,12 @@ def update(
     # dependency on ``s`` also lets XLA update the experts in place: every read of the old
     # expert is then ordered before the write, so no copy of the mixture is needed.)
     commit = commit & jnp.isfinite(s)
+    # Nor is an expert committed whose own update came out non-finite (its posterior or, for
+    # OIESGP, its hyper-parameters): the sample is skipped, which ``n_seen`` minus the
+    # experts' summed ``usage`` counts.
+    gp_new = expert.gp(new)
+    for leaf in (gp_new.mean, gp_new.cov, *jax.tree_util.tree_leaves(gp_new.params)):
+        commit = commit & jnp.all(jnp.isfinite(leaf))
     experts = _put(state.experts, k, new, commit)
     route_basis = state.route_basis
     if _has_copy(state):
@@ -570,7 +574,7 @@ def predict(
         # The nearest expert's kernel vector is its routing row (unit variance, rescaled):
         # not evaluated again. A non-finite window predicts NaN, as the expert itself would.
         chosen = _take(state.experts, k)
-        k_vec = k_x[k] * amplitude(expert.gp(chosen).params.kernel)
+        k_vec = k_x[k] * expert.config.amplitude_fn(expert.gp(chosen).params.kernel)
         finite = jnp.all(jnp.isfinite(check_window(expert.config, x, state.bv_sum.dtype)))
         return expert.predict(chosen, x, k=jnp.where(finite, k_vec, jnp.nan))
     preds = jax.vmap(expert.predict, in_axes=(0, None))(_view(state.experts), x)

@@ -1,4 +1,4 @@
-"""Static configuration and traced hyper-parameters of the LAD model (paper Table 1, DESIGN §3.5).
+"""Static configuration and traced hyper-parameters of the LAD model (paper Table 1).
 
 :class:`LADConfig` is static and hashable: it fixes shapes (capacity, ``tau``, ``K_max``, the
 feature set) and code paths (adaptive experts or not, the rebuild rule), and it carries the
@@ -87,18 +87,18 @@ class LADConfig:
         how: initial values of the How-to-Help regressor experts (:data:`HOW_TO_HELP`).
         w_h: assistance threshold: assist iff ``p(h = 1 | x) > w_h`` (Table 1 "Assistance
             Threshold": 0.5).
-        eps: relative novelty threshold of the sparse GPs (not in Table 1; DESIGN §3.5: 1e-3).
+        eps: relative novelty threshold of the sparse GPs (not in Table 1; default 1e-3).
         with_assistant: include the assistant's own command ``x_A`` in the features
             (``d = 21`` instead of 19; the paper's simulation drops it).
         adapt: experts adapt their hyper-parameters online by SNGD (OIESGP, the paper's
             model); ``False`` keeps Table 1's values fixed (cheaper).
         sngd: natural-gradient settings of the adaptive experts.
         rebuild: how an adaptive expert follows a hyper-parameter step (``"bvs"``: the exact
-            GP on its BVs, DESIGN §3.3; ``"sites"``: keep what every sample contributed).
+            GP on its BVs; ``"sites"``: keep what every sample contributed).
         combine: mixture prediction rule, ``"wta"`` (paper eq. 8) or ``"precision"``.
         route_copy: the mixtures keep a slot-last copy of their experts' bases for routing
             (:class:`ladjax.mixture.MixtureConfig`): faster on a CPU; ``False`` routes from
-            the bases themselves, faster on a GPU (a LAD sweep 18% faster on an H200).
+            the bases themselves, faster on a GPU.
             ``None`` (default): decided where the model is built, on where JAX's default
             backend is a CPU (:func:`ladjax.mixture.default_route_copy`). Speed only: the
             results agree up to the order of a sum.
@@ -121,7 +121,17 @@ class LADConfig:
             in the Fig. 3a closed loop (models after one demonstration) ``0.5`` also cut the
             takeovers off mid-turn, while ``0.7`` kept them and stopped the early takeovers
             at the end of a left turn (``ladjax reproduce`` sets it from the demonstrations,
-            :func:`ladjax.experiments.reproduce.calibrate_gate`; README, Results).
+            :func:`ladjax.experiments.reproduce.calibrate_gate`; see the docs' *Reproducing
+            the paper* page).
+        max_speed: physical bound on every linear velocity the model sees [m/s]: the chair's
+            measured ``v_x``, the user's ``u_x`` and the demonstrated ``a_x`` (5 m/s is
+            beyond any powered wheelchair; a reading past it is a fault, not data).
+        max_turn_rate: the same bound on every angular velocity [rad/s].
+        max_range: physical bound on a laser range [m] (readings must lie in
+            ``[0, max_range]``; no return reads the sensor's maximum range).
+
+    An observation outside the bounds is held and counted (``n_invalid``) as a non-finite
+    one is; a demonstrated action outside them is not learned from.
     """
 
     capacity: int = 50
@@ -142,6 +152,9 @@ class LADConfig:
     spawn_test: Literal["eq7", "spread"] = "eq7"
     rate_hz: float = 10.0
     assist_max_var: float | None = None
+    max_speed: float = 5.0
+    max_turn_rate: float = 10.0
+    max_range: float = 100.0
 
     def __post_init__(self):
         for name in ("with_assistant", "adapt"):
@@ -154,6 +167,16 @@ class LADConfig:
                 raise ValueError(f"{name}: expected a positive int, got {v!r}")
         if not isinstance(self.when, ExpertDefaults) or not isinstance(self.how, ExpertDefaults):
             raise TypeError("when, how: expected ladjax.policy.ExpertDefaults")
+        if not isinstance(self.sngd, SNGD):
+            raise TypeError(
+                f"sngd: expected ladjax.sogp.SNGD (its settings), got {type(self.sngd).__name__}"
+            )
+        for name, units in (("max_speed", "m/s"), ("max_turn_rate", "rad/s"), ("max_range", "m")):
+            v = getattr(self, name)
+            if not isinstance(v, int | float | np.floating | np.integer) or isinstance(v, bool):
+                raise TypeError(f"{name}: expected a number [{units}], got {v!r}")
+            if not np.isfinite(v) or v <= 0:
+                raise ValueError(f"{name}: expected a finite bound > 0 [{units}], got {v!r}")
         if not np.isfinite(self.rho) or self.rho <= 0:
             raise ValueError(f"rho: must be finite and > 0 (sigma_rho^2), got {self.rho!r}")
         if not 0.0 <= self.w_h < 1.0:

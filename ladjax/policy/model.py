@@ -7,15 +7,17 @@ goes to the actuators, and, when a :class:`~ladjax.data.Label` is given, learns 
 (*after* predicting, so outputs are prequential). The same function runs in simulation,
 replay (``lax.scan``), sweeps (``vmap``) and on live hardware.
 
-Policy (DESIGN §3.5): assist iff both mixtures have at least one expert and
-``p(h = 1 | x) > W_h`` (strictly: far from all data ``p = 0.5``), and the input was finite.
-The assistive command is the regressor's mean; otherwise the user's command passes through.
-A command that is not finite is replaced by zero velocity (the chair stops).
+Policy (see the docs' *How it works › The LAD policy* page): assist iff both mixtures have
+at least one expert and ``p(h = 1 | x) > W_h`` (strictly: far from all data ``p = 0.5``),
+and the input was finite. The assistive command is the regressor's mean; otherwise the
+user's command passes through. A command that is not finite is replaced by zero velocity
+(the chair stops).
 
 Learning: the classifier learns from every labelled sample (target ``+1`` if ``h`` else
-``-1``), the regressor only when ``h = 1`` (target ``a``). A non-finite observation is held
-by the window buffer and *not* learned from; a non-finite label is skipped by the experts.
-Both are counted.
+``-1``), the regressor only when ``h = 1`` (target ``a``). A non-finite observation, or one
+outside the config's physical bounds (:mod:`ladjax.policy.bounds`), is held by the window
+buffer and *not* learned from; such a label is skipped by the experts, and so is a sample
+whose update would leave an expert non-finite. All are counted.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from ladjax.data.types import Label, Observation, features
 from ladjax.data.validate import validate_label, validate_observation
 from ladjax.data.window import WindowState, window_init, window_push
 from ladjax.mixture import MixtureState
+from ladjax.policy.bounds import action_in_bounds, features_in_bounds
 from ladjax.policy.config import LADConfig, LADParams
 from ladjax.policy.experts import mixtures
 
@@ -218,6 +221,8 @@ def step(
     obs = _check_obs(config, obs)
     dtype = state.w_h.dtype
     u = features(obs).astype(dtype)
+    # an impossible reading is held like a non-finite one (and counted in n_invalid)
+    u = jnp.where(features_in_bounds(config, u), u, jnp.nan)
     window, win = window_push(state.window, u)
     x = win.window
 
@@ -247,13 +252,14 @@ def step(
         h_ok = jnp.isfinite(h_raw) if jnp.issubdtype(h_raw.dtype, jnp.floating) else True
         h = h_raw > 0
         a = label.a.astype(dtype)
+        a = jnp.where(action_in_bounds(config, a), a, jnp.nan)  # an impossible action: skipped
         a_ok = jnp.all(jnp.isfinite(a))
         # A held (non-finite) input is not learned from: a NaN target makes the experts skip.
         y = jnp.where(win.valid & h_ok, jnp.where(h, 1.0, -1.0), jnp.nan).astype(dtype)
         # Nor is a sample on which a mixture's own prediction came out non-finite. Making the
         # targets depend on the predictions also orders every read of the experts before
         # their in-place update: without it XLA copies both mixtures' bases and covariances
-        # (about 12 MB at K_max = 50) on every learning step. Every output read from the
+        # (megabytes at Table 1's sizes) on every learning step. Every output read from the
         # experts counts, the regressor's noise included: one left out costs a copy of the
         # whole float32 buffer of the regressor's experts (``ladjax.mixture.Stacked``).
         y = jnp.where(jnp.isfinite(out.help_score), y, jnp.nan)
@@ -353,7 +359,7 @@ def _assist(config: LADConfig, state: LADState, obs: Observation) -> tuple[_Push
 
     Every other leaf of the new state is the input's own (checked while tracing), so a
     jitted call need not produce, or copy, the experts: a jitted function pays for each
-    array it returns (about 1 µs each on a CPU, for the 26 of a LAD state) and, without
+    array it returns (a fixed cost for each of the state's arrays) and, without
     donation, copies every one of them.
     """
     new, out = step(config, state, obs)
@@ -374,9 +380,8 @@ def lad(config: LADConfig | None = None, *, donate: bool = False, **changes) -> 
 
     ``step`` runs one of two jitted programs. With a label it is :func:`step` itself. Without
     one it writes only the window and two counters and hands the rest of the state back as
-    it came in, so assisting never copies or re-creates the experts, donated or not (at
-    ``K_max = 50`` on the README's benchmark CPU, 0.64 -> 0.59 ms a call donated and
-    1.1 -> 0.54 ms undonated). Both give the same state and outputs as :func:`step`.
+    it came in, so assisting never copies or re-creates the experts, donated or not (the
+    docs' *Performance* page has the figures). Both give the same state and outputs as :func:`step`.
 
     Args:
         donate: let the learning ``step`` reuse the input state's buffers for the new state

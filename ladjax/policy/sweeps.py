@@ -18,13 +18,14 @@ demonstrations, so they stay unbatched inside the ``vmap``; the experts' SNGD/re
 predicate is then a real branch rather than a select that would run every rebuild on every
 step.
 
-**Compilation on a GPU.** With XLA's default GPU autotuning the first call of a sweep took
-minutes on an H100 (XLA warns of very slow compiles of loop fusions); with
-``XLA_FLAGS=--xla_gpu_autotune_level=0`` set before JAX starts it took 17 s.
+**Compilation on a GPU.** With XLA's default GPU autotuning the first call of a sweep can
+compile for minutes (XLA warns of very slow compiles of loop fusions); set
+``XLA_FLAGS=--xla_gpu_autotune_level=0`` before JAX starts to bring it down to seconds.
 """
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import functools
 import itertools
@@ -41,6 +42,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from ladjax._jit import lazy_jit
 from ladjax.data.demonstration import Demonstration
+from ladjax.data.jsonable import json_default
 from ladjax.policy import metrics
 from ladjax.policy.config import LADConfig, LADParams, check_traced
 from ladjax.policy.model import (
@@ -51,7 +53,7 @@ from ladjax.policy.model import (
     log_likelihood,
     step,
 )
-from ladjax.policy.replay import _as_batch, _scan_demos
+from ladjax.policy.replay import as_batch, scan_demos
 
 # Which parts of a LADState carry the configuration axis (the rest depends only on the data).
 STATE_AXES = LADState(
@@ -94,8 +96,8 @@ def grid(
             raise ValueError(f"{n}: expected at least one value to sweep")
     combos = list(itertools.product(*lists)) if names else [()]
     # Stacked on the host and put on the device once: a jnp.stack of C device arrays per
-    # leaf compiled a C-operand concatenation (14 s for C = 4,096 on a CPU; a GPU sweep of
-    # 16,384 configurations did not get past it in 7 minutes).
+    # leaf compiled a C-operand concatenation whose compile time grows with C (at many
+    # thousands of configurations it dominated the sweep).
     experts: dict = {}
     rows = [
         config.replace(**dict(zip(names, c, strict=True))).host_params(dtype, experts)
@@ -223,15 +225,15 @@ def _sweep(
 
     # Training is scored on When-to-Help alone (auc_train), so its steps leave out the
     # How-to-Help prediction and route the regressor only where it learns (h = 1). Routing
-    # reads every basis vector of both mixtures on every step; in the benchmark's
-    # demonstrations 70 % of the training steps have h = 0.
+    # reads every basis vector of both mixtures on every step, and in a typical
+    # demonstration most training steps have h = 0.
     learn = scored(batched_step(config, how_outputs=False))
     states = _batched_init(config, params)
-    states, out_train = _scan_demos(learn, states, train, True, config.tau, config.dim)
+    states, out_train = scan_demos(learn, states, train, True, config.tau, config.dim)
     result = {"auc_train": _auc(out_train, train)}
     if test is not None:
         fn = scored(batched_step(config))
-        _, out_test = _scan_demos(fn, states, test, False, config.tau, config.dim)
+        _, out_test = scan_demos(fn, states, test, False, config.tau, config.dim)
         te = _score(out_test, test)
         result.update({f"{k}_test": v for k, v in te.items()})
     n_when, n_how = count_experts(states)
@@ -304,19 +306,26 @@ class SweepResult(NamedTuple):
         lines += ["  ".join(x.rjust(w) for x, w in zip(r, widths, strict=True)) for r in cells]
         return "\n".join(lines)
 
-    def save(self, path: str | os.PathLike) -> None:
-        """Write the rows as JSON (``.json``) or CSV (any other suffix)."""
+    def save(self, path: str | os.PathLike, *, overwrite: bool = False) -> None:
+        """Write the rows as JSON (``.json``) or CSV (any other suffix; a cell that holds one
+        value per mixture is its JSON list, quoted). An existing file is an error unless
+        ``overwrite``."""
         path = os.fspath(path)
+        mode = "w" if overwrite else "x"
+        if not overwrite and os.path.exists(path):
+            raise FileExistsError(f"{path}: exists; pass overwrite=True to replace it")
         rows = self.rows()
         if path.endswith(".json"):
-            with open(path, "w") as f:
-                json.dump(rows, f, indent=1)
+            with open(path, mode) as f:
+                json.dump(rows, f, indent=1, default=json_default)
             return
         keys = list(rows[0]) if rows else []
-        with open(path, "w") as f:
-            f.write(",".join(keys) + "\n")
-            for r in rows:
-                f.write(",".join(str(r[k]).replace(",", " ") for k in keys) + "\n")
+        with open(path, mode, newline="") as f:
+            writer = csv.writer(f)
+            writer.writerow(keys)
+            for r in rows:  # a list cell (one value per mixture) as its JSON text
+                cells = [json.dumps(r[k]) if isinstance(r[k], list) else r[k] for k in keys]
+                writer.writerow(cells)
 
 
 def _map_configs(fn, states: LADState) -> LADState:
@@ -360,16 +369,15 @@ def sweep(
         devices: devices to shard the ``C`` axis over (default all).
         keep_states: also return the ``C`` trained models (``SweepResult.states``; pick one
             with ``result.state(i)`` to save or run it). They stay on the devices, sharded
-            like the sweep: at ``K_max = 10`` in float32, 1.5 MB a configuration (2.3 MB
-            with a CPU's routing copy), so leave this off for sweeps of many thousands of
+            like the sweep, each the size of one model's state (more with a CPU's routing
+            copy), so leave this off for sweeps of many thousands of
             configurations unless they fit.
         chunk: at most this many configurations a call (but at least one a device); a
             larger sweep runs as the fewest successive calls this allows, all of one size
             (rounded up to a multiple of the device count, the last call padded), so that
             they share one compile. The results are those of one call. Use it for sweeps
-            whose models do not fit the devices at once (1.5 MB a configuration at
-            ``K_max = 10``), or to run at a device's best size: one H100 ran 16,384
-            configurations a call 5% faster than 32,768 (README, GPU). With
+            whose models do not fit the devices at once, or to run at a
+            device's best size (the docs' *Performance* page has measured sizes). With
             ``keep_states`` every call's models stay on the devices, so chunks then save no
             memory. ``None``: every configuration in one call.
         progress: called with the number of configurations finished after each call (for
@@ -395,8 +403,8 @@ def sweep(
         if chunk is None or chunk < 1:
             raise ValueError(f"chunk: expected a positive number of configurations, got {given!r}")
     # the metadata is static and unread: left on, every recording would be its own compile
-    train = dataclasses.replace(_as_batch(train), metadata=())
-    test = None if test is None else dataclasses.replace(_as_batch(test), metadata=())
+    train = dataclasses.replace(as_batch(train), metadata=())
+    test = None if test is None else dataclasses.replace(as_batch(test), metadata=())
     mesh = _mesh(devices)
     n_dev = mesh.devices.size
     per_call = c

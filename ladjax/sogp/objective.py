@@ -1,4 +1,6 @@
-"""The per-step objective of hyper-parameter adaptation (DESIGN §3.3).
+"""The per-step objective of hyper-parameter adaptation.
+
+See the docs' *How it works › Hyper-parameter adaptation* page for the derivation.
 
 The log predictive density of the incoming target *before* the update, as a function of the
 hyper-parameters: ``log N(y; mu, s2 + sigma_n^2)`` for regression, ``log Phi(y mu /
@@ -17,8 +19,8 @@ import jax
 import jax.numpy as jnp
 from jax.scipy.special import log_ndtr
 
-from ladjax.kernels import amplitude
 from ladjax.sogp.config import SOGPConfig, SOGPParams
+from ladjax.sogp.floors import noise_variance
 from ladjax.sogp.likelihoods import gaussian_log_density
 from ladjax.sogp.rebuild import rebuild
 from ladjax.sogp.state import SOGPState, active_mask
@@ -55,9 +57,9 @@ def log_predictive_and_kernel(
         inv_sqrt, mean, cov = sg(state.inv_sqrt), sg(state.mean), sg(state.cov)
     basis, active = sg(state.basis), sg(active_mask(state))
     k = jnp.where(active, config.kernel_fn(params.kernel, basis, x[None]), 0.0)
-    kss = amplitude(params.kernel)
+    kss = config.amplitude_fn(params.kernel)
     w = inv_sqrt @ k
     # k^T C k with C = W^T (cov - I) W held fixed
     s2 = kss + w @ (cov @ w) - w @ w
     s2 = jnp.maximum(s2, jnp.finfo(s2.dtype).eps * kss)
-    return _log_density(config, w @ mean, s2, jnp.exp(params.log_noise), y), k
+    return _log_density(config, w @ mean, s2, noise_variance(params.log_noise), y), k
