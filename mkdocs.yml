@@ -48,6 +48,7 @@ nav:
       - Training on your own recordings: tutorials/own-recordings.md
       - Running live on hardware: tutorials/hardware.md
   - Reproducing the paper: reproducing.md
+  - Beyond the paper: beyond.md
   - How it works:
       - Overview: how-it-works/index.md
       - Kernels over windows: how-it-works/kernels.md

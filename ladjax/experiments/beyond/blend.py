@@ -22,7 +22,6 @@ import time
 from ladjax.experiments.beyond import common
 from ladjax.experiments.reproduce import (
     GATE_QUANTILE,
-    _stats,
     calibrate_gate,
     default_model,
     first_demonstration_models,
@@ -109,7 +108,7 @@ def run_blend(cfg: BlendConfig | None = None, progress=common.no_progress):
         bar.close()
         arrays[f"{name}/course"] = course.env.course
         summary["courses"][name] = {
-            "demonstrator_lap_time_s": _stats(course.demo_laps),
+            "demonstrator_lap_time_s": common.stats(course.demo_laps),
             "gate": gate,
             "policies": policies,
         }

@@ -18,9 +18,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ladjax._platform import cpu_model
 from ladjax.experiments.reproduce import (
-    _machine,
-    _stats,
     horizon_steps,
     record_demonstrations,
     to_jsonable,
@@ -224,7 +223,7 @@ def closed_loop_metrics(course: Course, loop: dict) -> dict:
     dem = float(np.nanmean(course.demo_laps))
     mean_lap = float(np.nanmean(laps)) if np.isfinite(laps).any() else None
     return {
-        "lap_time_s": {**_stats(laps), "completed": int(np.isfinite(laps).sum())},
+        "lap_time_s": {**stats(laps), "completed": int(np.isfinite(laps).sum())},
         "over_demonstrator": None if mean_lap is None else mean_lap / dem,
         "collisions": loop["collisions"],
         "user_authority": float(np.mean(1.0 - lam[mask])),
@@ -239,7 +238,32 @@ def closed_loop_metrics(course: Course, loop: dict) -> dict:
 
 
 def machine() -> dict:
-    return _machine()
+    """Where a run ran: backend, device, CPU and versions."""
+    import os
+    import platform
+
+    dev = jax.devices()[0]
+    return {
+        "backend": jax.default_backend(),
+        "device": getattr(dev, "device_kind", str(dev)),
+        "n_devices": jax.device_count(),
+        "cpu": cpu_model(),
+        "cpu_count": os.cpu_count(),
+        "jax": jax.__version__,
+        "python": platform.python_version(),
+    }
+
+
+def stats(values) -> dict:
+    """Median, quartiles, range, mean and spread of the finite values, and the values."""
+    v = np.asarray(values, float).ravel()
+    ok = v[np.isfinite(v)]
+    out = {"values": [float(x) if np.isfinite(x) else None for x in v]}
+    keys = ("median", "q25", "q75", "min", "max", "mean", "std")
+    if ok.size == 0:
+        return {**out, **dict.fromkeys(keys)}
+    got = (np.median(ok), *np.percentile(ok, [25, 75]), ok.min(), ok.max(), ok.mean(), ok.std())
+    return {**out, **{k: float(x) for k, x in zip(keys, got, strict=True)}}
 
 
 def write_json(path: Path, summary: dict, overwrite: bool) -> Path:

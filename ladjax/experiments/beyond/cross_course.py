@@ -25,7 +25,6 @@ from pathlib import Path
 from ladjax.experiments.beyond import common
 from ladjax.experiments.reproduce import (
     GATE_QUANTILE,
-    _stats,
     calibrate_gate,
     default_model,
     permutation_orders,
@@ -173,14 +172,14 @@ def run_cross_course(cfg: CrossConfig | None = None, progress=common.no_progress
         mcfg = cfg.model.replace(assist_max_var=g["assist_max_var"])
         loop = common.drive(target, mcfg, firsts, "switch", cfg.n_laps, cfg.seed)
         key = f"{train}->{test}"
-        test_stats = {k: _stats([r[k] for r in rows]) for k in rows[0]}
+        test_stats = {k: common.stats([r[k] for r in rows]) for k in rows[0]}
         runs[key] = {
             "train": [s.name for s in sets],
             "test_course": test,
             "test": test_stats,
             "gate": g["assist_max_var"],
             "closed_loop": common.closed_loop_metrics(target, loop),
-            "demonstrator_lap_time_s": _stats(target.demo_laps),
+            "demonstrator_lap_time_s": common.stats(target.demo_laps),
         }
         arrays[f"{key}/course"] = target.env.course
         for k in ("pose", "assist", "mask"):

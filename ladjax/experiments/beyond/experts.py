@@ -77,7 +77,7 @@ def spread_of(cfg, state) -> dict:
     return {
         "spawn_radius": radius,
         "experts": int(act.sum()),
-        "spread": common._stats(r) if r.size else None,
+        "spread": common.stats(r) if r.size else None,
         "share_of_experts_with_spread_above_radius": float(np.mean(r > radius)) if r.size else None,
     }
 
@@ -142,9 +142,9 @@ def format_table(summary: dict) -> str:
 
 def write_figures(summary: dict, arrays: dict, out) -> list:
     """Experts grown, test AUC and model lap time per spawn test."""
-    from ladjax.experiments.beyond.figures import _plt
+    from ladjax.experiments.beyond.figures import pyplot
 
-    plt = _plt()
+    plt = pyplot()
     rules = list(summary["rules"])
     fig, axes = plt.subplots(1, 3, figsize=(10, 3.2), dpi=120)
     for ax, key, label in (

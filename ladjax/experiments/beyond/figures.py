@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 
-def _plt():
+def pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
@@ -63,7 +63,7 @@ def weight_map(ax, course, pose, weight, mask, title: str):
 
 def blend_figures(summary: dict, arrays: dict, out) -> list[Path]:
     """Per course: lap times per policy (box plot) and the assistance weight on the course."""
-    plt = _plt()
+    plt = pyplot()
     out = Path(out)
     files = []
     for name, c in summary["courses"].items():
@@ -104,7 +104,7 @@ def blend_figures(summary: dict, arrays: dict, out) -> list[Path]:
 def latent_figures(summary: dict, arrays: dict, out) -> list[Path]:
     """The estimated ``p(h)`` against the button over one demonstration, and the ROC-like
     comparison of the three label sources' test AUC."""
-    plt = _plt()
+    plt = pyplot()
     out = Path(out)
     t = arrays["time"]
     fig, axes = plt.subplots(2, 1, figsize=(9, 5), dpi=120, sharex=True)
@@ -140,7 +140,7 @@ def latent_figures(summary: dict, arrays: dict, out) -> list[Path]:
 
 def cross_figures(summary: dict, arrays: dict, out) -> list[Path]:
     """Where a model trained on one course assists on the other (assistance steps on the map)."""
-    plt = _plt()
+    plt = pyplot()
     out = Path(out)
     keys = list(summary["runs"])
     fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 4.4), dpi=120)

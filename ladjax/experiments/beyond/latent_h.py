@@ -32,7 +32,6 @@ import numpy as np
 from ladjax.experiments.beyond import common
 from ladjax.experiments.reproduce import (
     GATE_QUANTILE,
-    _stats,
     calibrate_gate,
     default_model,
     permutation_orders,
@@ -168,7 +167,7 @@ def run_latent_h(cfg: LatentConfig | None = None, progress=common.no_progress):
             firsts[src].append(first)
             bar.update(1)
         sources[src] = {
-            "test": {k: _stats([r[k] for r in rows]) for k in rows[0]},
+            "test": {k: common.stats([r[k] for r in rows]) for k in rows[0]},
         }
     bar.close()
 
@@ -205,7 +204,7 @@ def run_latent_h(cfg: LatentConfig | None = None, progress=common.no_progress):
         "experiment": "latent h: When/How-to-Help without the button (beyond the paper)",
         "course": course.name,
         "config": cfg.as_dict(),
-        "demonstrator_lap_time_s": _stats(course.demo_laps),
+        "demonstrator_lap_time_s": common.stats(course.demo_laps),
         "estimator": estimator,
         "sources": sources,
         "timing_s": time.perf_counter() - t0,
