@@ -54,8 +54,10 @@ def _check_run(ref, runs, c, p):
     np.testing.assert_allclose(runs.test_action_var[c, p, :n], t.action_var, rtol=1e-9, atol=1e-12)
     # the models after one demonstration (the closed loop's) are the same models
     got = pick(runs.first, c, p)
-    for a, b in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(ref["first"])):
-        np.testing.assert_allclose(np.asarray(a, float), np.asarray(b, float), rtol=1e-9, atol=1e-11)
+    for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(ref["first"]), strict=True):
+        np.testing.assert_allclose(
+            np.asarray(a, float), np.asarray(b, float), rtol=1e-9, atol=1e-11
+        )
 
 
 @pytest.mark.parametrize("perm_axis", ["vmap", "map"])
@@ -69,13 +71,14 @@ def test_batched_protocol_equals_the_sequential_one_run_by_run(perm_axis, adapt)
     runs = run_protocol(base, params, demos, orders, perm_axis=perm_axis)
     assert runs.auc_by_demo.shape == (2, 3, 4) and runs.rmse_by_demo.shape == (2, 3, 4, 2)
     assert np.isfinite(runs.auc_by_demo).all()
-    for c, cfg in enumerate(configs):
+    for c in range(len(configs)):
         for p, order in enumerate(orders):
-            ref = run_permutation(cfg, demos, order, dtype=jnp.float64)
+            one = jax.tree.map(lambda x, c=c: jnp.asarray(x[c]), params)
+            ref = run_permutation(base, demos, order, params=one)
             _check_run(ref, runs, c, p)
             # held-out predictions of the first model: test mode over order[1:]
             held = demos[np.asarray(order[1:])]
-            _, out = replay(cfg, ref["first"], held, learn=False)
+            _, out = replay(base, ref["first"], held, learn=False)
             np.testing.assert_allclose(
                 runs.held_action_var[c, p], out.action_var, rtol=1e-9, atol=1e-12
             )

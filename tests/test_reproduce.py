@@ -10,6 +10,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from ladjax.experiments.checks import RECOVERED_SHARE, recovered_share
 from ladjax.experiments.reproduce import (
     CHECKS,
     CONDITIONS,
@@ -34,7 +35,8 @@ from ladjax.policy import LADConfig
     [(5, 7, 0, 0.0), (10, 10, 1, 0.8), (20, 15, 2, 0.3), (3, 12, 3, 2.0), (15, 15, 4, 0.0)],
 )
 def test_ks_2samp_exact_matches_scipy(n, m, seed, shift):
-    stats = pytest.importorskip("scipy.stats")
+    from scipy import stats
+
     r = np.random.default_rng(seed)
     x, y = r.normal(size=n), r.normal(size=m) + shift
     d, p = ks_2samp(x, y)
@@ -44,7 +46,8 @@ def test_ks_2samp_exact_matches_scipy(n, m, seed, shift):
 
 
 def test_ks_2samp_ties_identical_and_empty_samples():
-    stats = pytest.importorskip("scipy.stats")
+    from scipy import stats
+
     x = np.array([45.3, 45.4, 45.4, 46.1, 45.9])
     y = np.array([45.4, 45.4, 46.5, 46.0, np.nan, 47.0])
     d, p = ks_2samp(x, y)
@@ -68,6 +71,20 @@ def test_zone_attribution_counts_kinds_and_outside():
     assert z["per_zone"] == {"S1": 0, "R1": 4, "L1": 0, "R2": 3}
     empty = zone_attribution(course, np.zeros_like(assist), zone)
     assert empty["steps"] == 0 and empty["hard_fraction"] is None
+
+
+def test_zone_attribution_counts_takeovers_while_the_user_still_turns_left():
+    course = SimpleNamespace(zone_kinds=("hard_right", "left"), zone_names=("R1", "L1"))
+    zone = np.array([1, 1, -1, -1, -1, 0, 0])
+    assist = np.array([0, 0, 1, 1, 1, 1, 1], bool)
+    # just past L1 the user is still turning left (+0.3, +0.2 rad/s), then goes straight;
+    # in R1 the command is a right turn
+    user_turn = np.array([0.5, 0.5, 0.3, 0.2, 0.0, -0.15, 0.3])
+    z = zone_attribution(course, assist, zone, user_turn=user_turn)
+    assert z["left"] == 2 and z["left_turning_user"] == 2 and z["none"] == 1
+    assert z["hard_right"] == 2  # a zone's own steps keep their zone whatever the command
+    # without the command those two takeovers were "outside any zone"
+    assert zone_attribution(course, assist, zone)["none"] == 3
 
 
 def _loop_course():
@@ -212,6 +229,15 @@ def test_calibrate_gate_uses_only_held_out_assisted_steps(monkeypatch):
     assert g1["assist_max_var"] == pytest.approx(0.2)  # demonstration 2 trained m0: left out
     assert g1["steps"] == int(on[[0, 1]].sum()) and g1["quantile"] == 1.0
 
+    # the batched protocol's version: the same gates from (C, P, N - 1, T) variances
+    from ladjax.experiments.closed_loop import calibrate_gates
+
+    held = np.asarray(demos.label.a)[..., 0][np.stack(orders)[:, 1:]]  # (P, N - 1, T) index
+    var = amp * 0.1 * (held + 1.0)
+    gates = calibrate_gates(np.stack([var, var / 2]), demos, np.stack(orders), [amp, amp], 1.0)
+    assert gates[0]["assist_max_var"] == pytest.approx(0.3) and gates[0]["steps"] == g["steps"]
+    assert gates[1]["assist_max_var"] == pytest.approx(0.15)
+
 
 def test_gate_from_variances_is_their_quantile_capped_at_one():
     v = np.arange(101) / 100.0  # 0.00 .. 1.00
@@ -316,7 +342,7 @@ def test_checks_follow_the_must_show_thresholds():
             "how_to_help": {"mixture": {"rmse_test_pooled": {"angular": ang}}},
             "closed_loop": {
                 "model_over_demonstrator": lap["model"] / lap["demonstrator"],
-                "speedup_impaired_over_model": lap["impaired"] / lap["model"],
+                "impairment_recovered": recovered_share(44.0, lap["impaired"], lap["model"]),
                 "model_assistance": zones,
             },
         }
@@ -327,6 +353,17 @@ def test_checks_follow_the_must_show_thresholds():
     bad_z = {"steps": 100, "hard_fraction": 0.85, "soft_right": 2, "left": 0}
     c = compute_checks(summary(0.96, 0.97, 1, 0.12, 50.0, 46.1, 61.6, bad_z))
     assert not any(v["ok"] for v in c.values())
+
+
+def test_lap_time_check_is_the_share_of_the_impairments_cost_won_back():
+    # the paper's Fig. 3a: 44.0 s unimpaired, 61.6 s impaired, 46.4 s with the model
+    assert recovered_share(44.0, 61.6, 46.4) == pytest.approx(15.2 / 17.6)
+    # the bar is the share that a 1.25 times speed-up wins back on that course
+    assert recovered_share(44.0, 61.6, 61.6 / 1.25) == pytest.approx(RECOVERED_SHARE, abs=0.005)
+    # a course where the impaired lap is only 1.1 times the baseline: a perfect model passes
+    assert recovered_share(40.0, 44.0, 40.0) == 1.0 and 44.0 / 40.0 < 1.25
+    assert recovered_share(40.0, 40.0, 40.0) is None  # no cost to win back
+    assert recovered_share(None, 44.0, 40.0) is None
 
 
 def test_onset_attribution_measures_where_each_lap_starts_helping():

@@ -33,13 +33,32 @@ class GateParam(click.ParamType):
         return x
 
 
+class CourseParam(click.ParamType):
+    """A shipped course's name (or alias) or the path of an existing MJCF file."""
+
+    name = "sim|real|fig3a|fig3b|PATH"
+
+    def convert(self, value, param, ctx):
+        from ladjax.experiments.reproduce import COURSES
+
+        text = str(value)
+        if text in COURSES or Path(text).is_file():
+            return text
+        self.fail(
+            f"{value!r}: expected one of {', '.join(sorted(COURSES))} or an existing MJCF file",
+            param,
+            ctx,
+        )
+
+
 @click.command("reproduce")
 @click.option(
     "--course",
-    type=click.Choice(["sim", "real", "fig3a", "fig3b"]),
+    type=CourseParam(),
     default="sim",
     show_default=True,
-    help="sim = the Fig. 3a simulation course; real = the Fig. 3b course of the haptic trials.",
+    help="sim (fig3a) = the Fig. 3a simulation course; real (fig3b) = the Fig. 3b course of "
+    "the haptic trials; or the path of a course's MJCF file.",
 )
 @click.option(
     "--quick",
@@ -126,6 +145,8 @@ def command(
     """
     from tqdm.auto import tqdm
 
+    from ladjax.experiments.cache import enable_compilation_cache
+
     from ladjax.experiments.reproduce import (
         ReproduceConfig,
         format_table,
@@ -162,7 +183,13 @@ def command(
     def progress(desc, total):
         return tqdm(desc=desc, total=total, dynamic_ncols=True, leave=True)
 
-    result = run_reproduce(cfg, progress=progress)
+    enable_compilation_cache()
+    try:
+        result = run_reproduce(cfg, progress=progress)
+    except (FileNotFoundError, ValueError) as err:
+        if "course" not in str(err).lower():
+            raise
+        raise click.ClickException(str(err).splitlines()[0]) from err
     out = Path(output)
     out.mkdir(parents=True, exist_ok=True)
     name = result.summary["course"]

@@ -124,16 +124,19 @@ def _pooled(outs, demos) -> tuple[float, np.ndarray]:
     return float(auc(p, h, m)), np.asarray(rmse(act, a, h), float)
 
 
-def run_permutation(cfg: LADConfig, demos: Demonstration, order, dtype=jnp.float32) -> dict:
+def run_permutation(
+    cfg: LADConfig, demos: Demonstration, order, dtype=jnp.float32, params: LADParams | None = None
+) -> dict:
     """One run for one order, demonstration by demonstration through
     :func:`~ladjax.policy.replay` (the reference of :func:`run_protocol`; one host round trip
-    per demonstration).
+    per demonstration). ``params``: the traced values (default ``cfg``'s own, in ``dtype``);
+    configurations that differ only in them share ``cfg``'s compiled programs.
 
     Returns a dict with the entries of one ``(c, p)`` of :class:`Runs` (``first`` the model
     after its first demonstration, ``test_outputs`` the test phase's
     :class:`~ladjax.policy.PolicyOutput`).
     """
-    state = _fresh(cfg, dtype)
+    state = _fresh(cfg, dtype) if params is None else init(cfg, params)
     first_state = None
     aucs, rmses, outs, train_demos = [], [], [], []
     for k, i in enumerate(order[:-1]):
@@ -208,9 +211,7 @@ def _one_run(config: LADConfig, axes, want_held, want_first, params, order, demo
     auc_k = jax.vmap(_metrics.auc)(outs.p_help, h, mask)
     rmse_k = jax.vmap(_metrics.rmse)(outs.action, d.label.a, h)
     tr = slice(0, n - 1)
-    auc_train = _metrics.auc(
-        outs.p_help[tr].reshape(-1), h[tr].reshape(-1), mask[tr].reshape(-1)
-    )
+    auc_train = _metrics.auc(outs.p_help[tr].reshape(-1), h[tr].reshape(-1), mask[tr].reshape(-1))
     rmse_train = _metrics.rmse(
         outs.action[tr].reshape(-1, 2), d.label.a[tr].reshape(-1, 2), h[tr].reshape(-1)
     )
@@ -242,9 +243,7 @@ def _one_run(config: LADConfig, axes, want_held, want_first, params, order, demo
     return result, (first if want_first else None)
 
 
-@functools.partial(
-    jax.jit, static_argnames=("config", "perm_axis", "want_held", "want_first")
-)
+@functools.partial(jax.jit, static_argnames=("config", "perm_axis", "want_held", "want_first"))
 def _protocol(config, params, orders, demos, perm_axis, want_held, want_first):
     """``(C,)`` params x ``(P, N)`` orders -> results with leading ``(C, P)``."""
     if perm_axis == "vmap":
