@@ -18,6 +18,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
         "ladjax.commands.reproduce",
         "The paper's §5 simulation experiment (the main job).",
     ),
+    "study": ("ladjax.commands.study", "The §5 experiment over a grid or sample of settings."),
     "demo": ("ladjax.commands.demo", "Online learning on a synthetic stream (the first job)."),
     "simulate": ("ladjax.commands.simulate", "Simulated wheelchair demonstrations (MJX)."),
     "record": ("ladjax.commands.record", "Record a demonstration (or import a log) to MCAP."),

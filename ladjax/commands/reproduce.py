@@ -146,7 +146,6 @@ def command(
     from tqdm.auto import tqdm
 
     from ladjax.experiments.cache import enable_compilation_cache
-
     from ladjax.experiments.reproduce import (
         ReproduceConfig,
         format_table,

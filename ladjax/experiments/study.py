@@ -167,6 +167,7 @@ def row_of(values: Mapping[str, float], summary: dict) -> dict:
         ks_p_value=cl["ks_model_vs_demonstrator"]["p_value"],
         assist_steps=mz["steps"],
         assist_hard_fraction=mz["hard_fraction"],
+        assist_hard_right=mz["hard_right"],
         assist_soft_right=mz["soft_right"],
         assist_left=mz["left"],
         assist_left_turning_user=mz["left_turning_user"],
@@ -425,12 +426,18 @@ def best_rows(rows: Sequence[dict], n: int) -> list[int]:
 
 
 def save_best_models(
-    base: ReproduceConfig, values: Sequence[Mapping[str, float]], rows, n: int, folder: Path
+    base: ReproduceConfig,
+    values: Sequence[Mapping[str, float]],
+    rows,
+    n: int,
+    folder: Path,
+    chunk: int | None = None,
 ) -> list[Path]:
     """Save the ``n`` best configurations' closed-loop models (``best-<rank>.npz``, loadable
     by ``ladjax run --model``): the model of permutation 0 after its first demonstration,
     with the configuration's gate as its ``assist_max_var``. Their train/test runs are run
-    again (one call), as finished chunks keep no models."""
+    again (one call, padded to ``chunk`` configurations so that it reuses the study's
+    compiled program), as finished chunks keep no models."""
     from ladjax.policy import save_model
     from ladjax.sim import cached_env
 
@@ -449,8 +456,13 @@ def save_best_models(
             env, base.n_demos, n_steps, base.seed, **_driver_kwargs(sim)
         )
         models = [model_of(base.model, values[i]) for i in idx]
+        pad = models + [models[-1]] * max(0, (chunk or 0) - len(models))
         runs = run_protocol(
-            base.model, stack_params(models, jnp.float32), demos, orders, held_out=False
+            base.model,
+            stack_params(pad, jnp.float32),
+            demos,
+            orders,
+            held_out=base.gate_quantile is not None,
         )
         for j, i in enumerate(idx):
             gate = rows[i].get("gate")
