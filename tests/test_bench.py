@@ -38,6 +38,13 @@ SMALL = {
         "out.json",
         ["machine", "latency", "replay", "sweep", "async_dispatch", "overhead"],
     ),
+    "bench_reproduce.py": (
+        ["reproduce", "--out", "{tmp}/out.json", "--", "--quick", "--demos", "2",
+         "--permutations", "2", "--laps", "2", "--seconds", "30", "--k-max", "3",
+         "--capacity", "8", "--no-adapt"],
+        "out.json",
+        ["machine", "cold_s", "warm_s", "cold_vs_warm_numbers"],
+    ),
     "bench_routing.py": (
         ["--configs", "4", "--k-max", "2", "--slots", "8", "--repeats", "1",
          "--out", "{tmp}/out.json"],

@@ -50,6 +50,7 @@ SMALL = {
     "reproduce_quick.py": ["--out", "{tmp}/reproduce"],
     "simulate_fig3a.py": ["--episodes", "2", "--seconds", "10", "--out", "{tmp}/sim"],
     "sogp_classifier.py": [],
+    "study_w_h_w_gen.py": ["--tiny", "--out", "{tmp}/study"],
     "sogp_mackey_glass.py": [],
     "train_from_recordings.py": ["--out", "{tmp}/train"],
 }

@@ -145,7 +145,9 @@ def command(
     """
     from tqdm.auto import tqdm
 
-    from ladjax.experiments.cache import enable_compilation_cache
+    from ladjax.experiments.cache import enable_compilation_cache, fast_gpu_compiles
+
+    fast_gpu_compiles()  # before JAX starts its backend
     from ladjax.experiments.reproduce import (
         ReproduceConfig,
         format_table,

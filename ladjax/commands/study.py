@@ -157,7 +157,9 @@ def command(
     """
     import numpy as np
 
-    from ladjax.experiments.cache import enable_compilation_cache
+    from ladjax.experiments.cache import enable_compilation_cache, fast_gpu_compiles
+
+    fast_gpu_compiles()  # before JAX starts its backend
     from ladjax.experiments.reproduce import ReproduceConfig, to_jsonable
     from ladjax.experiments.study import (
         check_fields,

@@ -6,6 +6,11 @@ The cache lives in ``$LADJAX_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/ladjax/j
 ``~/.cache/ladjax/jax``. A ``JAX_COMPILATION_CACHE_DIR`` already set wins; set
 ``LADJAX_COMPILATION_CACHE=0`` to turn it off. Entries are keyed by the program, the
 compiler options and the JAX version, so a kept folder is safe to reuse and to delete.
+
+On a GPU, XLA's autotuning of its kernels made the first compile of these programs take
+minutes; :func:`fast_gpu_compiles` turns it off (``--xla_gpu_autotune_level=0``) unless
+``XLA_FLAGS`` already sets it. The programs are dominated by small per-step kernels whose
+choice of algorithm barely matters.
 """
 
 from __future__ import annotations
@@ -40,3 +45,11 @@ def enable_compilation_cache() -> Path | None:
     if not os.environ.get("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"):
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
     return path
+
+
+def fast_gpu_compiles() -> None:
+    """Add ``--xla_gpu_autotune_level=0`` to ``XLA_FLAGS`` unless it names an autotune level
+    (call before JAX starts its backends; no effect on a CPU)."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_gpu_autotune_level" not in flags:
+        os.environ["XLA_FLAGS"] = (flags + " --xla_gpu_autotune_level=0").strip()
