@@ -20,7 +20,7 @@ the configuration axis is sharded over the devices like :func:`ladjax.policy.swe
   configurations in parallel sharing each permutation's counters (so the schedule stays a
   real branch, as in a sweep). Best with many configurations, and on a CPU.
 
-``"auto"`` takes ``"vmap"`` on an accelerator for at most 64 configurations a device and
+``"auto"`` takes ``"vmap"`` on an accelerator for at most 128 configurations a device and
 ``"map"`` otherwise. :func:`run_permutation` is the same protocol for one order, step by
 step through :func:`ladjax.policy.replay`: the reference the batched program is tested
 against.
@@ -261,8 +261,8 @@ def _protocol(config, params, orders, demos, perm_axis, want_held, want_first):
 
 
 def default_perm_axis(n_configs: int, n_devices: int) -> str:
-    """``"vmap"`` on an accelerator for at most 64 configurations a device, else ``"map"``."""
-    if jax.default_backend() != "cpu" and n_configs <= 64 * n_devices:
+    """``"vmap"`` on an accelerator for at most 128 configurations a device, else ``"map"``."""
+    if jax.default_backend() != "cpu" and n_configs <= 128 * n_devices:
         return "vmap"
     return "map"
 
