@@ -60,8 +60,16 @@ def _check_run(ref, runs, c, p):
         )
 
 
-@pytest.mark.parametrize("perm_axis", ["vmap", "map"])
-@pytest.mark.parametrize("adapt", [True, False])
+@pytest.mark.parametrize(
+    "perm_axis, adapt",
+    [
+        ("vmap", True),
+        ("map", False),
+        # the other two pairings (each layout with and without adaptation) are slow extras
+        pytest.param("vmap", False, marks=pytest.mark.slow),
+        pytest.param("map", True, marks=pytest.mark.slow),
+    ],
+)
 def test_batched_protocol_equals_the_sequential_one_run_by_run(perm_axis, adapt):
     demos = synthetic_demos([37, 30, 41, 26])
     base = SMALL.replace(adapt=adapt)

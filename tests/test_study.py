@@ -152,7 +152,8 @@ SHARDED = textwrap.dedent(
         for name in many._fields:
             a, b = getattr(many, name), getattr(one, name)
             for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
-                np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-12, atol=1e-14)
+                # float64: the per-device batch changes the order of some reductions
+                np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-9, atol=1e-12)
     print("sharded ok")
     """
 )

@@ -557,7 +557,7 @@ def write_figures(rows: Sequence[dict], fields: Sequence[str], folder: Path) -> 
         f = a[front][np.argsort(a[front, 0])]
         ax.plot(f[:, 0], f[:, 1], "C3-", lw=1.2, label="Pareto front")
         ax.legend(fontsize=8)
-    ax.set_xlabel("model assistance steps (20 laps)")
+    ax.set_xlabel("model assistance steps, all laps")
     ax.set_ylabel("model-assisted lap [s]")
     ax.set_title("Lap time against assistance", fontsize=10)
     fig.tight_layout()
