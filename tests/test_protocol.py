@@ -92,6 +92,13 @@ def test_batched_protocol_equals_the_sequential_one_run_by_run(perm_axis, adapt)
             )
     # more than one expert grew somewhere, so routing and spawning were exercised
     assert runs.experts_when.max() >= 2
+    # other traced values, the same shapes: no new compile
+    from ladjax.experiments.protocol import _protocol
+
+    compiled = _protocol._cache_size()
+    other = stack_params([base.replace(w_h=0.7), base.replace(how_l_user=0.5)], jnp.float64)
+    again = run_protocol(base, other, demos, orders[::-1], perm_axis=perm_axis)
+    assert _protocol._cache_size() == compiled and again.auc_by_demo.shape == (2, 3, 4)
 
 
 def test_protocol_rejects_orders_that_are_not_permutations():
