@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from ladjax.experiments.report import _stats
+from ladjax.experiments.summary_stats import stats
 
 LEFT_TURN_RATE = 0.05
 """The user's angular command [rad/s] above which they are turning left (REP-103: left is
@@ -104,13 +104,13 @@ def onset_attribution(course, assist, progress, mask=None) -> dict:
         zones[course.zone_names[z]] = {
             "laps_with_onset": int(np.isfinite(offsets).sum()),
             "early_laps": int(np.sum(offsets < 0)),
-            "onset_m": _stats(offsets),
+            "onset_m": stats(offsets),
         }
     pooled = np.concatenate(pooled) if pooled else np.zeros(0)
     return {
         "laps": int(assist.shape[0]),
         "early_laps": int(np.sum(pooled < 0)),
-        "onset_m": {k: v for k, v in _stats(pooled).items() if k != "values"},
+        "onset_m": {k: v for k, v in stats(pooled).items() if k != "values"},
         "zones": zones,
     }
 

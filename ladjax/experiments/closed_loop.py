@@ -27,7 +27,7 @@ CONDITIONS = ("baseline", "impaired", "demonstrator", "model")
 """Closed-loop conditions of Fig. 5 (``model``: impaired driver, learned LAD assistance)."""
 
 
-class _NoBar:
+class NoBar:
     def update(self, n: int = 1) -> None:
         pass
 
@@ -139,7 +139,7 @@ def closed_loop(
         raise ValueError(f"conditions: expected some of {CONDITIONS}, got {sorted(unknown)}")
     from ladjax.sim import batched_rollout, randomized_params
 
-    bar = bar or _NoBar()
+    bar = bar or NoBar()
     out = {}
 
     def drivers(cond):

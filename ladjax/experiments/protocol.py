@@ -41,7 +41,7 @@ from ladjax.data import Demonstration
 from ladjax.policy import LADConfig, LADParams, LADState, auc, count_experts, init, replay, rmse
 from ladjax.policy import metrics as _metrics
 from ladjax.policy.model import step
-from ladjax.policy.replay import _scan_demos
+from ladjax.policy.replay import scan_demos
 
 PERM_AXES = ("auto", "vmap", "map")
 
@@ -192,7 +192,7 @@ def _one_run(config: LADConfig, axes, want_held, want_first, params, order, demo
         return go
 
     def scan(state, demo, learn):
-        return _scan_demos(fn(learn), state, demo, learn, config.tau, config.dim)
+        return scan_demos(fn(learn), state, demo, learn, config.tau, config.dim)
 
     def part(lo, hi):
         return jax.tree_util.tree_map(lambda x: x[lo:hi], d)

@@ -15,50 +15,8 @@ import numpy as np
 from ladjax._platform import cpu_model
 from ladjax.data import feature_names
 from ladjax.experiments.closed_loop import CONDITIONS
+from ladjax.experiments.summary_stats import curve, quiet, stats
 from ladjax.policy import rmse
-
-
-def _stats(values) -> dict:
-    """Median, quartiles, range and the values themselves (finite ones summarised)."""
-    v = np.asarray(values, float).ravel()
-    f = v[np.isfinite(v)]
-    out = {"values": [None if not np.isfinite(x) else float(x) for x in v]}
-    if f.size == 0:
-        out.update(median=None, q25=None, q75=None, min=None, max=None, mean=None, std=None)
-        return out
-    out.update(
-        median=float(np.median(f)),
-        q25=float(np.percentile(f, 25)),
-        q75=float(np.percentile(f, 75)),
-        min=float(f.min()),
-        max=float(f.max()),
-        mean=float(f.mean()),
-        std=float(f.std()),
-    )
-    return out
-
-
-def _curve(rows) -> dict:
-    """Per-column median and quartiles of a ``(runs, points)`` array (NaN-aware)."""
-    a = np.asarray(rows, float)
-    with np.errstate(all="ignore"), _quiet():
-        med = np.nanmedian(a, axis=0)
-        q25 = np.nanpercentile(a, 25, axis=0)
-        q75 = np.nanpercentile(a, 75, axis=0)
-    fix = lambda r: [None if not np.isfinite(x) else float(x) for x in r]
-    return {"median": fix(med), "q25": fix(q25), "q75": fix(q75)}
-
-
-class _quiet:
-    def __enter__(self):
-        import warnings
-
-        self._w = warnings.catch_warnings()
-        self._w.__enter__()
-        warnings.simplefilter("ignore", RuntimeWarning)
-
-    def __exit__(self, *exc):
-        self._w.__exit__(*exc)
 
 
 def _onset_windows(out, demo, nb: int, na: int) -> tuple[np.ndarray, np.ndarray]:
@@ -88,7 +46,7 @@ def _onset_windows(out, demo, nb: int, na: int) -> tuple[np.ndarray, np.ndarray]
     return np.reshape(rows_p, (-1, width)), np.reshape(rows_v, (-1, width))
 
 
-def _machine() -> dict:
+def machine_info() -> dict:
     dev = jax.devices()[0]
     return {
         "backend": jax.default_backend(),
@@ -106,26 +64,26 @@ def _model_summary(runs: list[dict]) -> dict:
     rmse_rows = np.stack([r["rmse_by_demo"] for r in runs])  # (P, N, 2)
     return {
         "when": {
-            "auc_test_phase": _stats([r["auc_test"] for r in runs]),
-            "auc_train_phase": _stats([r["auc_train"] for r in runs]),
-            "auc_end_of_training": _stats(auc_rows[:, -2]),
-            "auc_by_demo": _curve(auc_rows),
-            "experts": _stats([r["experts_when"] for r in runs]),
+            "auc_test_phase": stats([r["auc_test"] for r in runs]),
+            "auc_train_phase": stats([r["auc_train"] for r in runs]),
+            "auc_end_of_training": stats(auc_rows[:, -2]),
+            "auc_by_demo": curve(auc_rows),
+            "experts": stats([r["experts_when"] for r in runs]),
         },
         "how": {
             "rmse_test_phase": {
-                "linear": _stats([r["rmse_test"][0] for r in runs]),
-                "angular": _stats([r["rmse_test"][1] for r in runs]),
+                "linear": stats([r["rmse_test"][0] for r in runs]),
+                "angular": stats([r["rmse_test"][1] for r in runs]),
             },
             "rmse_train_phase": {
-                "linear": _stats([r["rmse_train"][0] for r in runs]),
-                "angular": _stats([r["rmse_train"][1] for r in runs]),
+                "linear": stats([r["rmse_train"][0] for r in runs]),
+                "angular": stats([r["rmse_train"][1] for r in runs]),
             },
             "rmse_by_demo": {
-                "linear": _curve(rmse_rows[..., 0]),
-                "angular": _curve(rmse_rows[..., 1]),
+                "linear": curve(rmse_rows[..., 0]),
+                "angular": curve(rmse_rows[..., 1]),
             },
-            "experts": _stats([r["experts_how"] for r in runs]),
+            "experts": stats([r["experts_how"] for r in runs]),
         },
     }
 
@@ -142,7 +100,7 @@ def _test_phase_rmse(runs, demos) -> np.ndarray:
     return np.asarray(rmse(np.concatenate(act), np.concatenate(tgt), np.concatenate(sel)), float)
 
 
-def _summarise(cfg, env, demos, demo_laps, runs, loop, orders, nb, na, dt, paper) -> dict:
+def summarise(cfg, env, demos, demo_laps, runs, loop, orders, nb, na, dt, paper) -> dict:
     """The JSON-ready summary of one configuration's reproduction (``runs``: per model
     kind, one dict a permutation, see :func:`run_dicts`)."""
     from ladjax.experiments.attribution import onset_attribution, zone_attribution
@@ -160,7 +118,7 @@ def _summarise(cfg, env, demos, demo_laps, runs, loop, orders, nb, na, dt, paper
     wp = np.concatenate([r["onset_p"] for r in mix])
     wv = np.concatenate([r["onset_var"] for r in mix])
     t = (np.arange(-nb, na + 1) * dt).round(6)
-    with _quiet():
+    with quiet():
         p_mean, v_mean = np.nanmean(wp, axis=0), np.nanmean(wv, axis=0)
 
     def at(curve, sec):
@@ -194,7 +152,7 @@ def _summarise(cfg, env, demos, demo_laps, runs, loop, orders, nb, na, dt, paper
         ls[part + "_most_relevant"] = [names[i] for i in order[:4]]
 
     # closed loop (Fig. 5, Fig. 12)
-    lap = {c: _stats(loop[c]["lap_time_s"]) for c in CONDITIONS}
+    lap = {c: stats(loop[c]["lap_time_s"]) for c in CONDITIONS}
     for c in CONDITIONS:
         lap[c]["completed"] = int(np.isfinite(loop[c]["lap_time_s"]).sum())
         lap[c]["collisions"] = loop[c]["collisions"]
@@ -235,7 +193,7 @@ def _summarise(cfg, env, demos, demo_laps, runs, loop, orders, nb, na, dt, paper
         "permutations": [o.tolist() for o in orders],
         "demonstrations": {
             "n": int(demos.batch_shape[0]),
-            "lap_time_s": _stats(demo_laps),
+            "lap_time_s": stats(demo_laps),
             "steps": np.asarray(demos.mask).sum(axis=1).tolist(),
             "help_steps": h.sum(axis=1).tolist(),
         },
@@ -250,7 +208,7 @@ def _summarise(cfg, env, demos, demo_laps, runs, loop, orders, nb, na, dt, paper
     return summary
 
 
-def _arrays(runs, loop, demos, demo_res, nb, na, dt) -> dict:
+def figure_arrays(runs, loop, demos, demo_res, nb, na, dt) -> dict:
     mix = runs["mixture"]
     arrays = {
         "onset_t": np.arange(-nb, na + 1) * dt,

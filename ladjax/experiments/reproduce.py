@@ -46,7 +46,7 @@ from ladjax.experiments.attribution import onset_attribution, zone_attribution
 from ladjax.experiments.checks import CHECKS, compute_checks, ks_2samp
 from ladjax.experiments.closed_loop import (
     CONDITIONS,
-    _NoBar,
+    NoBar,
     calibrate_gates,
     closed_loop,
     gate_from_variances,
@@ -58,11 +58,11 @@ from ladjax.experiments.protocol import (
     stack_params,
 )
 from ladjax.experiments.report import (
-    _arrays,
-    _machine,
-    _summarise,
+    figure_arrays,
     format_table,
+    machine_info,
     run_dicts,
+    summarise,
     table_rows,
     to_jsonable,
 )
@@ -355,7 +355,7 @@ def run_reproduce(
     from ladjax.sim import cached_env, lap_times
 
     cfg = config or ReproduceConfig()
-    progress = progress or (lambda desc, total: _NoBar())
+    progress = progress or (lambda desc, total: NoBar())
     t_start = time.perf_counter()
     timing = {}
 
@@ -427,9 +427,9 @@ def run_reproduce(
     timing["total_s"] = time.perf_counter() - t_start
 
     paper = PAPER.get(env.course.name, {})
-    summary = _summarise(cfg, env, demos, demo_laps, runs, loop, orders, nb, na, dt, paper)
+    summary = summarise(cfg, env, demos, demo_laps, runs, loop, orders, nb, na, dt, paper)
     summary["closed_loop"]["gate"] = gate
     summary["timing"] = timing
-    summary["machine"] = _machine()
-    arrays = _arrays(runs, loop, demos, demo_res, nb, na, dt)
+    summary["machine"] = machine_info()
+    arrays = figure_arrays(runs, loop, demos, demo_res, nb, na, dt)
     return ReproduceResult(summary, arrays, env.course)

@@ -38,7 +38,7 @@ import numpy as np
 
 from ladjax.experiments.closed_loop import CONDITIONS, calibrate_gates, closed_loop
 from ladjax.experiments.protocol import permutation_orders, pick, run_protocol, stack_params
-from ladjax.experiments.report import _machine, _summarise, run_dicts, to_jsonable
+from ladjax.experiments.report import machine_info, run_dicts, summarise, to_jsonable
 from ladjax.experiments.reproduce import (
     PAPER,
     ReproduceConfig,
@@ -386,7 +386,7 @@ def _summary_of(cfg, env, demos, demo_laps, result, j, plain, loop, orders, nb, 
     one["collisions"] = int(np.asarray(loop["collisions"])[j])
     full = dict(plain)
     full["model"] = one
-    summary = _summarise(cfg, env, demos, demo_laps, runs, full, orders, nb, na, dt, paper)
+    summary = summarise(cfg, env, demos, demo_laps, runs, full, orders, nb, na, dt, paper)
     summary["closed_loop"]["gate"] = result["gates"][j]
     return summary
 
@@ -581,7 +581,7 @@ def pareto_front(points) -> np.ndarray:
 
 def machine() -> dict:
     """The machine the study ran on (for its JSON)."""
-    return _machine()
+    return machine_info()
 
 
 __all__ = [
