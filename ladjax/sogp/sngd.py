@@ -1,5 +1,7 @@
 """Stochastic natural gradient (SNGD) on log hyper-parameters, as an optax transformation.
 
+See the docs' *How it works › Hyper-parameter adaptation* page for the mathematics.
+
 :func:`sngd` is an ``optax.GradientTransformationExtraArgs``: ``init(params)`` and
 ``update(grads, state, params, *, step_now=None) -> (updates, state)``, with optax's
 conventions (``grads`` is the gradient of a loss to *minimise*; ``optax.apply_updates(params,
