@@ -48,6 +48,8 @@ nav:
       - Training on your own recordings: tutorials/own-recordings.md
       - Running live on hardware: tutorials/hardware.md
   - Reproducing the paper: reproducing.md
+  - Studies: study.md
+  - The batched reproduction: results/reproduce.md
   - How it works:
       - Overview: how-it-works/index.md
       - Kernels over windows: how-it-works/kernels.md
