@@ -43,6 +43,11 @@ class LazyJit:
         self._fn, self._check, self._doc, self._jit_kwargs = fn, check, doc, jit_kwargs
         self._jitted = None
         self._lock = threading.Lock()
+        # Ahead-of-time compiled programs by argument signature (pytree structure, and each
+        # leaf's shape, dtype and weak type). Static arguments would be part of the call, so
+        # a function with them goes through ``jax.jit`` itself.
+        self._aot = not any(k.startswith("static_") for k in jit_kwargs)
+        self._programs: dict = {}
         functools.update_wrapper(
             self,
             doc if doc is not None else fn,
@@ -55,7 +60,8 @@ class LazyJit:
             pass
 
     def jitted(self):
-        """The ``jax.jit`` object an eager call runs (to lower it, or count its compiles)."""
+        """The ``jax.jit`` object an eager call's programs are compiled from (to lower it);
+        ``LazyJit._cache_size()`` counts the programs compiled for eager calls."""
         if self._jitted is None:
             with self._lock:  # threads making the first call at once build one jit
                 if self._jitted is None:
@@ -67,9 +73,31 @@ class LazyJit:
     def __call__(self, *args, **kwargs):
         if under_trace((args, kwargs)):
             return self._fn(*args, **kwargs)
-        if self._check is not None:
-            args, kwargs = self._check(*args, **kwargs)
-        return self.jitted()(*args, **kwargs)
+        if not self._aot:
+            if self._check is not None:
+                args, kwargs = self._check(*args, **kwargs)
+            return self.jitted()(*args, **kwargs)
+        # Fast path: arguments whose signature has been checked and compiled before go
+        # straight to that program (numpy arrays included: a compiled program takes them as
+        # they are, without the device_put that would keep ``jax.jit`` from keying numpy and
+        # JAX inputs alike), so the host-side cost of an eager call is a pytree flatten.
+        program = self._programs.get(_signature((args, kwargs)))
+        if program is None:
+            if self._check is not None:
+                args, kwargs = self._check(*args, **kwargs)
+            key = _signature((args, kwargs))
+            program = self._programs.get(key)
+            if program is None:
+                with self._lock:
+                    program = self._programs.get(key)
+                    if program is None:
+                        program = self.jitted().lower(*args, **kwargs).compile()
+                        self._programs[key] = program
+        return program(*args, **kwargs)
+
+    def _cache_size(self) -> int:
+        """Programs compiled for eager calls (one per argument signature)."""
+        return len(self._programs) + (self._jitted._cache_size() if self._jitted else 0)
 
     def __reduce__(self):
         # a module's own entry point (``@lazy_jit``) pickles by name, like a function
@@ -80,6 +108,16 @@ class LazyJit:
 
     def __repr__(self) -> str:
         return f"<ladjax LazyJit of {getattr(self, '__name__', self._fn)!r}>"
+
+
+def _signature(tree):
+    """A hashable key of ``tree``'s structure and its leaves' shapes, dtypes and weak types;
+    ``None`` when a leaf is not an array (a Python scalar or list: checked and converted)."""
+    leaves, treedef = jax.tree_util.tree_flatten(tree)
+    try:
+        return treedef, tuple((a.shape, a.dtype, getattr(a, "weak_type", False)) for a in leaves)
+    except AttributeError:
+        return None
 
 
 def fixed_scalar(value, dtype, name: str = "value"):

@@ -212,7 +212,9 @@ def test_step_without_how_outputs_learns_the_same_state():
     cfg = policy.LADConfig(**SMALL)
     state = policy.init(cfg, cfg.params(jnp.float32))
     full = jax.jit(functools.partial(policy.step, cfg))
-    lean = jax.jit(functools.partial(policy.step, cfg, how_outputs=False))
+    lean = jax.jit(
+        functools.partial(policy.step, cfg, options=policy.StepOptions(how_outputs=False))
+    )
     a, b = state, state
     rng = np.random.default_rng(0)
     for i in range(40):

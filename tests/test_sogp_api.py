@@ -59,8 +59,8 @@ def test_a_python_loop_of_unjitted_calls_compiles_once(make):
         state, _ = gp.update(state, x, y, **({"step": step} if oiesgp else {}))
         gp.predict(state, x)
     predict = gp._programs.predict if oiesgp else gp.predict
-    assert update.jitted()._cache_size() == 1
-    assert predict.jitted()._cache_size() == 1
+    assert update._cache_size() == 1
+    assert predict._cache_size() == 1
     steps = [(int, np.int32, jnp.asarray)[j % 3](4 + j) for j in range(CAP + 3)]
     with backend_compiles() as compiles:
         for j in range(CAP + 3):  # through growth, full capacity and deletions

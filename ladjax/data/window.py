@@ -73,10 +73,23 @@ def window_push(state: WindowState, u: Float[Array, " d"]) -> tuple[WindowState,
 
     Pure and jit/vmap/scan friendly; ``u``'s shape is checked statically.
     """
-    tau, dim = state.buffer.shape
+    dim = state.buffer.shape[1]
     u = check_array("u", u, (dim,), units="(one input vector)", leading=()).astype(
         state.buffer.dtype
     )
+    return window_advance(state, u)
+
+
+def window_advance(state: WindowState, u: Float[Array, " d"]) -> tuple[WindowState, Window]:
+    """:func:`window_push` of a row already checked and cast by its caller: ``u`` must be a
+    ``(d,)`` array of the buffer's dtype (a caller that has validated the whole observation
+    need not check and cast it twice)."""
+    tau, dim = state.buffer.shape
+    if u.shape != (dim,) or u.dtype != state.buffer.dtype:
+        raise ValueError(
+            f"u: expected shape ({dim},) of dtype {state.buffer.dtype} (one input vector), "
+            f"got {u.shape} {u.dtype}"
+        )
     valid = jnp.all(jnp.isfinite(u))
     have_any = state.count > 0
     newest = state.buffer[-1]

@@ -30,10 +30,10 @@ from jax.scipy.special import log_ndtr, ndtr
 from jaxtyping import Array, Bool, Float, Int
 
 from ladjax._branch import cond_or_keep
-from ladjax._compat import compiler_options
+from ladjax._compat import compiler_options, under_trace
 from ladjax.data.types import Label, Observation, features
 from ladjax.data.validate import validate_label, validate_observation
-from ladjax.data.window import WindowState, window_init, window_push
+from ladjax.data.window import WindowState, window_advance, window_init
 from ladjax.mixture import MixtureState
 from ladjax.policy.config import LADConfig, LADParams
 from ladjax.policy.experts import mixtures
@@ -178,16 +178,43 @@ def _output(config: LADConfig, state: LADState, pw, ph) -> PolicyOutput:
     )
 
 
+class StepOptions(NamedTuple):
+    """Performance options of :func:`step`: what it may leave out or skip, never its new state.
+
+    The default computes everything. :func:`ladjax.policy.sweep` is the one user: its
+    training replays are scored on When-to-Help alone.
+
+    Attributes:
+        how_outputs: static. ``False`` skips the How-to-Help prediction where nothing needs
+            it: the output's ``action``, ``action_var`` and ``action_noise`` are NaN,
+            ``assist`` is ``False`` and ``command`` the user's, and the regressor routes the
+            window only on the steps it learns from (``h = 1``), inside that branch. The new
+            state is the same as with ``True``. Routing reads every basis vector of every
+            expert, and most demonstrated steps have ``h = 0``.
+        route_bound: optional ``(when, how)`` int scalars, each greater than the index of
+            every active expert of that mixture (its expert count, as slots fill in order);
+            under ``vmap``, unbatched bounds that hold for every configuration (their
+            maximum). Routing then reads only the experts within the bound
+            (``ladjax.mixture.kernel_rows``); the result is the same.
+    """
+
+    how_outputs: bool = True
+    route_bound: tuple[Int[Array, ""], Int[Array, ""]] | None = None
+
+
 def step(
     config: LADConfig,
     state: LADState,
     obs: Observation,
     label: Label | None = None,
     *,
-    how_outputs: bool = True,
-    route_bound: tuple[Int[Array, ""], Int[Array, ""]] | None = None,
+    options: StepOptions | None = None,
 ) -> tuple[LADState, PolicyOutput]:
     """Push one observation, predict and act; learn from ``label`` when given.
+
+    This is the function :meth:`LADModel.step <ladjax.policy.LADModel>` runs (bound to its
+    config and compiled); step through ``model.step``, which also works inside your own
+    ``jit``, ``vmap`` and ``lax.scan``.
 
     Args:
         config: static configuration (bind it with :func:`lad` or ``functools.partial``).
@@ -195,19 +222,7 @@ def step(
         obs: one :class:`~ladjax.data.Observation` (unbatched; ``vmap`` for batches).
         label: optional :class:`~ladjax.data.Label` of this step (``h``: ``()``; ``a``: ``(2,)``).
             ``None`` and a label compile separately (at most two programs per config).
-        how_outputs: static. ``False`` skips the How-to-Help prediction where nothing needs
-            it: the output's ``action``, ``action_var`` and ``action_noise`` are NaN,
-            ``assist`` is ``False`` and ``command`` the user's, and the regressor routes the
-            window only on the steps it learns from (``h = 1``), inside that branch. The new
-            state is the same as with ``True``. For training replays scored on
-            When-to-Help alone (:func:`ladjax.policy.sweep`): routing reads every basis
-            vector of every expert, and most demonstrated steps have ``h = 0``.
-        route_bound: optional ``(when, how)`` int scalars, each greater than the index of
-            every active expert of that mixture (its expert count, as slots fill in order);
-            under ``vmap``, unbatched bounds that hold for every configuration (their
-            maximum; :func:`ladjax.policy.sweep` passes them).
-            Routing then reads only the experts within the bound
-            (``ladjax.mixture.kernel_rows``); the result is the same.
+        options: :class:`StepOptions` (performance only; default: compute everything).
 
     Returns:
         ``(new_state, output)``; ``output`` comes from the state *before* learning.
@@ -215,10 +230,13 @@ def step(
     Raises:
         TypeError / ValueError: (at trace time) for a mis-typed or mis-shaped field, naming it.
     """
+    how_outputs, route_bound = StepOptions() if options is None else options
+    # One check of the observation's fields and one cast, to the state's dtype; the window
+    # buffer then takes the row as it is.
     obs = _check_obs(config, obs)
     dtype = state.w_h.dtype
     u = features(obs).astype(dtype)
-    window, win = window_push(state.window, u)
+    window, win = window_advance(state.window, u)
     x = win.window
 
     when, how = mixtures(config)
@@ -321,7 +339,9 @@ class LADModel(NamedTuple):
 
     - ``init(params=None) -> LADState``
     - ``step(state, obs, label=None) -> (LADState, PolicyOutput)``, jitted (one program
-      without labels, one with)
+      without labels, one with); inside your own ``jit``, ``vmap`` or ``lax.scan`` it is
+      :func:`step` inlined. This is the one way to step a model; :func:`ladjax.policy.live`
+      adapts it to host loops (numpy in, numpy out).
     - ``predict(state, window) -> PolicyOutput`` (jitted)
     - ``params(dtype=None, **overrides) -> LADParams``
 
@@ -399,6 +419,8 @@ def lad(config: LADConfig | None = None, *, donate: bool = False, **changes) -> 
 
     @functools.wraps(step)
     def bound_step(state, obs, label=None):
+        if under_trace((state, obs, label)):  # inside the caller's jit/vmap/scan: inline
+            return step(config, state, obs, label)
         if label is None:
             pushed, out = jitted_assist(state, obs)
             return state._replace(**pushed._asdict()), out

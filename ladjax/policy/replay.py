@@ -32,7 +32,7 @@ from ladjax.policy.config import LADConfig
 from ladjax.policy.model import LADState, PolicyOutput, step
 
 
-def _as_batch(demo: Demonstration) -> Demonstration:
+def as_batch(demo: Demonstration) -> Demonstration:
     if not isinstance(demo, Demonstration):
         raise TypeError(f"demo: expected ladjax.data.Demonstration, got {type(demo).__name__}")
     if len(demo.batch_shape) > 1:
@@ -80,7 +80,7 @@ def _cut(out, n_steps: int, single: bool):
     return jax.tree_util.tree_map(lambda x: x[0, :n_steps] if single else x[:, :n_steps], out)
 
 
-def _scan_demos(step_fn, state, demo: Demonstration, learn: bool, tau: int, dim: int):
+def scan_demos(step_fn, state, demo: Demonstration, learn: bool, tau: int, dim: int):
     """Run ``step_fn(state, obs, label_or_None)`` over ``(N, T)`` demos (time inside)."""
 
     def one_step(s, t):
@@ -101,7 +101,7 @@ def _scan_demos(step_fn, state, demo: Demonstration, learn: bool, tau: int, dim:
 @lazy_jit(static_argnames=("config", "learn"))
 def _replay(config, state, demo, learn):
     fn = functools.partial(step, config)
-    return _scan_demos(fn, state, demo, learn, config.tau, config.dim)
+    return scan_demos(fn, state, demo, learn, config.tau, config.dim)
 
 
 def replay(
@@ -128,7 +128,7 @@ def replay(
         an unbatched ``demo``). One compile per (config, ``N``, bucketed ``T``, learn); the
         demonstration's metadata does not count.
     """
-    batch = _as_batch(demo)
+    batch = as_batch(demo)
     single = not demo.batch_shape
     n_steps = batch.n_steps
     if bucket and n_steps:  # an empty demonstration has no step to pad with

@@ -46,12 +46,13 @@ from ladjax.policy.config import LADConfig, LADParams, check_traced
 from ladjax.policy.model import (
     LADState,
     PolicyOutput,
+    StepOptions,
     count_experts,
     init,
     log_likelihood,
     step,
 )
-from ladjax.policy.replay import _as_batch, _scan_demos
+from ladjax.policy.replay import as_batch, scan_demos
 
 # Which parts of a LADState carry the configuration axis (the rest depends only on the data).
 STATE_AXES = LADState(
@@ -129,7 +130,7 @@ batched_init = functools.wraps(_batched_init)(jax.jit(_batched_init, static_argn
 def batched_step(config: LADConfig, *, how_outputs: bool = True):
     """``step`` vmapped over configurations sharing one observation stream:
     ``(states, obs, label) -> (states, outputs)`` with states laid out as :data:`STATE_AXES`.
-    ``how_outputs`` as in :func:`~ladjax.policy.model.step`.
+    ``how_outputs`` as in :class:`~ladjax.policy.model.StepOptions`.
 
     Each mixture routes over the experts that some configuration uses: one past the
     highest active slot over all configurations (the largest expert count, as slots fill in
@@ -138,7 +139,8 @@ def batched_step(config: LADConfig, *, how_outputs: bool = True):
     bases of the rest."""
 
     def one(state, obs, label, bound):
-        return step(config, state, obs, label, how_outputs=how_outputs, route_bound=bound)
+        options = StepOptions(how_outputs=how_outputs, route_bound=bound)
+        return step(config, state, obs, label, options=options)
 
     vstep = jax.vmap(one, in_axes=(STATE_AXES, None, None, None), out_axes=(STATE_AXES, 0))
 
@@ -227,11 +229,11 @@ def _sweep(
     # demonstrations 70 % of the training steps have h = 0.
     learn = scored(batched_step(config, how_outputs=False))
     states = _batched_init(config, params)
-    states, out_train = _scan_demos(learn, states, train, True, config.tau, config.dim)
+    states, out_train = scan_demos(learn, states, train, True, config.tau, config.dim)
     result = {"auc_train": _auc(out_train, train)}
     if test is not None:
         fn = scored(batched_step(config))
-        _, out_test = _scan_demos(fn, states, test, False, config.tau, config.dim)
+        _, out_test = scan_demos(fn, states, test, False, config.tau, config.dim)
         te = _score(out_test, test)
         result.update({f"{k}_test": v for k, v in te.items()})
     n_when, n_how = count_experts(states)
@@ -395,8 +397,8 @@ def sweep(
         if chunk is None or chunk < 1:
             raise ValueError(f"chunk: expected a positive number of configurations, got {given!r}")
     # the metadata is static and unread: left on, every recording would be its own compile
-    train = dataclasses.replace(_as_batch(train), metadata=())
-    test = None if test is None else dataclasses.replace(_as_batch(test), metadata=())
+    train = dataclasses.replace(as_batch(train), metadata=())
+    test = None if test is None else dataclasses.replace(as_batch(test), metadata=())
     mesh = _mesh(devices)
     n_dev = mesh.devices.size
     per_call = c

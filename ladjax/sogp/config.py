@@ -55,10 +55,12 @@ class SOGPConfig:
         kernel: ``"recursive_ard"`` (paper eq. 2) or ``"ard"`` (plain, flattened window).
         deletion: ``"kl"`` scores ``|alpha_i|^2 / (Q_ii + C_ii)`` (Csato & Opper's KL
             criterion), ``"alpha"`` scores ``|alpha_i|^2 / Q_ii``.
-        refactor_every: re-derive the inverse square root ``W`` from a fresh Cholesky
-            factorisation of ``K_B`` every this many deletions (0: never). This bounds the
-            round-off that the O(m^2) Householder updates of ``W`` accumulate; it costs
-            O(m^3) once per period and leaves predictions unchanged up to round-off.
+        refactor_every: also re-derive the inverse square root ``W`` from a fresh Cholesky
+            factorisation of ``K_B`` every this many deletions (0, the default: never). The
+            update already re-orthonormalises one row of ``W`` a step in O(m^2), which keeps
+            the round-off of the Householder deletions bounded; a periodic re-factorisation
+            costs O(m^3) on one step in many (a latency spike at large capacities) and
+            leaves predictions unchanged up to round-off.
     """
 
     capacity: int
@@ -68,7 +70,7 @@ class SOGPConfig:
     likelihood: Likelihood = "gaussian"
     kernel: KernelName = "recursive_ard"
     deletion: DeletionScore = "kl"
-    refactor_every: int = 64
+    refactor_every: int = 0
 
     def __post_init__(self):
         for name in ("capacity", "tau", "dim", "n_outputs"):

@@ -1,12 +1,15 @@
-"""The sparse online GP update (Csato & Opper 2002; DESIGN §3.2) on fixed-shape state.
+"""The sparse online GP update (Csato & Opper 2002) on fixed-shape state.
 
 Numerics (float32 is the default for speed):
 
 - ``Q = K_B^{-1}`` is never propagated by its rank-one recursion. The state keeps ``K_B`` and
-  its Cholesky factor ``L``; novelty is ``gamma = k* - |L^{-1} k|^2`` (a backward-stable
-  triangular solve), a full update appends the row ``[L^{-1} k, sqrt(gamma)]`` to ``L`` in
-  O(m^2), and a deletion re-factors the compacted ``K_B`` from its exact entries in O(m^3)
-  (51 x 51 at the paper's capacity), which also clears any drift accumulated since.
+  an inverse square root ``W`` of it; novelty is ``gamma = k* - |W k|^2``, a full update
+  appends ``W``'s new row in O(m^2), and a deletion is an orthogonal (Householder) change of
+  the whitened coordinates, also O(m^2).
+- Every step re-orthonormalises one row of ``W`` against ``K_B`` (cycling through the slots,
+  O(m^2)), which keeps the round-off of the deletions from accumulating without an O(m^3)
+  re-factorisation, so no step costs more than another (``SOGPConfig.refactor_every`` still
+  offers the periodic re-factorisation).
 - ``gamma`` is clamped at zero and a sample is added only if ``gamma > max(eps, 100 u) k*``
   (``u`` the dtype's unit round-off), so a round-off-sized pivot never enters ``W``.
 - Variances are ``gamma + w^T cov w`` (both terms >= 0), floored at ``u k*``.
@@ -76,8 +79,31 @@ def validate_target(config: SOGPConfig, y, dtype=None):
 
 def validate_sample(config: SOGPConfig, x, y, dtype):
     """``(x, y)`` checked as :func:`validate_window` and :func:`validate_target` do, in
-    ``dtype``: what an eager call hands to its compiled update."""
+    ``dtype``: what an eager call hands to its compiled update.
+
+    The common spellings (a numpy window of the state's dtype and a float target: a Python
+    or numpy scalar, or a ``(p,)`` array) take a numpy path of a few microseconds; the
+    result is what the full check would give, left on the host (a compiled program takes
+    numpy arrays as they are)."""
+    fast = _host_sample(config, x, y, dtype)
+    if fast is not None:
+        return fast
     return validate_window(config, x, dtype=dtype), validate_target(config, y, dtype=dtype)
+
+
+def _host_sample(config: SOGPConfig, x, y, dtype):
+    if type(x) is not np.ndarray or x.shape != (config.tau, config.dim) or x.dtype != dtype:
+        return None
+    p = config.n_outputs
+    if type(y) is float or isinstance(y, np.floating):
+        if p != 1:
+            return None
+        return x, np.full((1,), y, dtype)
+    if type(y) is np.ndarray and y.shape == (p,) and y.dtype.kind == "f":
+        if config.likelihood == "probit" and y.dtype != dtype:
+            return None
+        return x, y.astype(dtype, copy=False)
+    return None
 
 
 def check_target(config: SOGPConfig, y, dtype) -> Float[Array, " p"]:
@@ -105,6 +131,9 @@ def _coefficients(config: SOGPConfig, y, mu, s2, noise):
 def _householder(h, hh, a):
     """``H a`` with ``H = I - 2 h h^T / hh`` (applied to the rows of ``a``)."""
     return a - (2.0 / hh) * jnp.outer(h, h @ a)
+
+
+_ROW_TOL = 1e-3
 
 
 class _Posterior(NamedTuple):
@@ -231,6 +260,41 @@ def refactor(state: SOGPState) -> SOGPState:
     """
     post = _refactor_posterior(_posterior(state), state.gram, state.active)
     return state._replace(**post._asdict())
+
+
+def _reorthonormalise_row(post: _Posterior, gram, active, j) -> _Posterior:
+    """One row of ``W`` made ``K_B``-orthonormal to the others again; O(m^2).
+
+    The Householder deletions keep ``W K_B W^T = I`` only up to a round-off that accumulates.
+    Instead of an O(m^3) re-factorisation now and then (a stall of one step in many), every
+    step corrects one row ``j`` (cycling through the slots): with ``c = W K_B w_j``,
+    ``w_j <- (w_j - sum_{i != j} c_i w_i) / n``, ``n^2 = c_j - sum_{i != j} c_i^2``, which makes
+    row ``j``'s error second order in the others'; a cycle through all rows squares the
+    error. ``W' = T W`` with ``T = I + e_j t^T``, and the whitened posterior goes along as
+    ``mean' = T^{-T} mean``, ``cov' = T^{-T} cov T^{-1}`` (both O(m^2): ``T^{-1}`` is
+    rank-one too), so ``alpha = W^T mean`` and ``Q + C = W^T cov W`` are unchanged: the
+    predictions move only as ``Q = W^T W`` becomes a better ``K_B^{-1}``, as after a
+    re-factorisation. An inactive row, or one so far off that ``n^2`` is not positive, is
+    left as it is.
+    """
+    dtype = post.mean.dtype
+    w = post.inv_sqrt
+    slot = jnp.arange(w.shape[0]) == j
+    w_j = jnp.where(active, w[j], 0.0)
+    g = jnp.where(active, gram @ w_j, 0.0)  # K_B w_j on the active block
+    c = w @ g  # c_i = w_i^T K_B w_j (0 on inactive rows)
+    off = jnp.where(slot | ~active, 0.0, c)
+    n2 = c[j] - off @ off
+    drift = jnp.maximum(jnp.max(jnp.abs(off)), jnp.abs(c[j] - 1.0))
+    ok = active[j] & (n2 > 0.25) & (drift > _ROW_TOL)
+    n = jnp.sqrt(jnp.where(ok, n2, 1.0))
+    t = jnp.where(ok, jnp.where(slot, 1.0 / n - 1.0, -off / n), 0.0).astype(dtype)
+    s = n  # 1 / (1 + t_j)
+    inv_sqrt = w.at[j].add(t @ w)
+    mean = post.mean - s * jnp.outer(t, post.mean[j])
+    u = post.cov[j]
+    cov = post.cov - s * (jnp.outer(t, u) + jnp.outer(u, t)) + (s * s * u[j]) * jnp.outer(t, t)
+    return post._replace(inv_sqrt=inv_sqrt, mean=mean, cov=cov)
 
 
 class _Assimilated(NamedTuple):
@@ -389,6 +453,9 @@ def update(
             refactor_now, lambda p: _refactor_posterior(p, new.gram, new.active), _posterior(new)
         )
         new = new._replace(**post._asdict())
+    # W's round-off, corrected a row a step (O(m^2), no branch; see _reorthonormalise_row)
+    post = _reorthonormalise_row(_posterior(new), new.gram, new.active, state.n_seen % config.slots)
+    new = new._replace(**post._asdict())
     deleted = jnp.where(over, freed, -1)
     new = new._replace(n_deleted=state.n_deleted + over.astype(jnp.int32))
     new = new._replace(
