@@ -8,7 +8,7 @@
 // Gaussian likelihood; a sample is added when gamma > eps * k(x, x); over capacity the BV with
 // the lowest |alpha_i|^2 / (Q_ii + C_ii) is deleted.
 //
-// Usage: live_reference DATA N_STEPS CAPACITY TAU DIM REPEATS
+// Usage: live_reference DATA N_STEPS CAPACITY TAU DIM REPEATS [LENGTHSCALE]
 //   DATA: float64 little-endian, N_STEPS windows (tau x dim, row-major) then N_STEPS targets.
 // Prints one line per repeat: microseconds per sample over the whole stream, then the final
 // number of BVs and the last predictive mean (a checksum against ladjax).
@@ -23,6 +23,7 @@
 
 using Mat = Eigen::MatrixXd;
 using Vec = Eigen::VectorXd;
+using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 
 struct Params {
   Vec inv_ls;  // 1 / l_k
@@ -32,14 +33,14 @@ struct Params {
 struct SOGP {
   int cap, tau, dim, m = 0;
   Params p;
-  Mat basis;  // (cap + 1) x (tau * dim)
+  RowMat basis;  // (cap + 1) x (tau * dim), one window a row (contiguous)
   Vec alpha;  // cap + 1
   Mat C, Q;   // (cap + 1) x (cap + 1)
   Vec k, e, s;
 
   SOGP(int cap_, int tau_, int dim_, Params p_) : cap(cap_), tau(tau_), dim(dim_), p(p_) {
     int n = cap + 1;
-    basis = Mat::Zero(n, tau * dim);
+    basis = RowMat::Zero(n, tau * dim);
     alpha = Vec::Zero(n);
     C = Mat::Zero(n, n);
     Q = Mat::Zero(n, n);
@@ -134,8 +135,9 @@ struct SOGP {
 };
 
 int main(int argc, char** argv) {
-  if (argc != 7) {
-    std::fprintf(stderr, "usage: %s DATA N_STEPS CAPACITY TAU DIM REPEATS\n", argv[0]);
+  if (argc != 7 && argc != 8) {
+    std::fprintf(stderr, "usage: %s DATA N_STEPS CAPACITY TAU DIM REPEATS [LENGTHSCALE]\n",
+                 argv[0]);
     return 2;
   }
   const char* path = argv[1];
@@ -150,7 +152,8 @@ int main(int argc, char** argv) {
   }
   const double* xs = buf.data();
   const double* ys = buf.data() + static_cast<size_t>(n) * tau * dim;
-  Params p{Vec::Constant(dim, 1.0), 0.05, 1.01, 0.01, 1e-3};  // l = 1, sf2, rho, sn2, eps
+  double ls = argc == 8 ? std::atof(argv[7]) : 1.0;
+  Params p{Vec::Constant(dim, 1.0 / ls), 0.05, 1.01, 0.01, 1e-3};  // 1 / l, sf2, rho, sn2, eps
   for (int rep = 0; rep < repeats; ++rep) {
     SOGP gp(cap, tau, dim, p);
     auto t0 = std::chrono::steady_clock::now();

@@ -18,6 +18,11 @@ BENCH = Path(__file__).resolve().parent.parent / "bench"
 
 # script -> (tiny arguments, the JSON file it writes under {tmp}, keys that JSON must hold)
 SMALL = {
+    "bench_live.py": (
+        ["--rounds", "1", "--calls", "20", "--fill-500", "505", "--out", "{tmp}/out.json"],
+        "out.json",
+        ["machine", "rounds", "summary"],
+    ),
     "bench_mixture.py": (
         ["--quick", "--steps", "40", "--repeats", "1", "--out", "{tmp}/out.json"],
         "out.json",
