@@ -51,6 +51,7 @@ SMALL = {
     "simulate_fig3a.py": ["--episodes", "2", "--seconds", "10", "--out", "{tmp}/sim"],
     "sogp_classifier.py": [],
     "sogp_mackey_glass.py": [],
+    "sogp_one_sample_at_a_time.py": ["--steps", "120"],
     "train_from_recordings.py": ["--out", "{tmp}/train"],
 }
 
