@@ -88,10 +88,11 @@ class LazyJit:
             key = _signature((args, kwargs))
             program = self._programs.get(key)
             if program is None:
-                with self._lock:
+                jitted = self.jitted()  # takes self._lock itself (not re-entrant)
+                with self._lock:  # threads making the first call at once compile once
                     program = self._programs.get(key)
                     if program is None:
-                        program = self.jitted().lower(*args, **kwargs).compile()
+                        program = jitted.lower(*args, **kwargs).compile()
                         self._programs[key] = program
         return program(*args, **kwargs)
 
