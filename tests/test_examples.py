@@ -30,6 +30,7 @@ SMALL = {
         "--out",
         "{tmp}/gate",
     ],
+    "custom_kernel.py": ["--steps", "400"],
     "expert_threshold_sweep.py": [
         "--demos",
         "2",
@@ -42,6 +43,7 @@ SMALL = {
         "{tmp}/et",
     ],
     "io_faults.py": [],
+    "io_recovery.py": [],
     "io_sim_session.py": ["--demonstrate", "12", "--assist", "6"],
     "lad_assistance_2d.py": [],
     "lad_live_loop.py": ["--steps", "300"],

@@ -20,6 +20,7 @@ from ladjax.io.clock import Clock, ManualClock, MonotonicClock
 from ladjax.io.falcon import FalconDevice, FtdiTransport, LinkFaults, ScriptedHand, SimFirmware
 from ladjax.io.haptics import CommandMap, PairedControllers
 from ladjax.io.mcap_write import Recorder
+from ladjax.io.realtime import safe_stop_signals, signals_deferred
 from ladjax.io.runner import HapticLoop, Runner, RunnerConfig
 from ladjax.policy import LADModel
 
@@ -40,6 +41,7 @@ class SimSessionConfig:
         realtime: wall-clock loops with a force-loop thread; else lockstep simulated time.
         channel: virtual CAN channel (default: a fresh unique name).
         record: MCAP output path, or ``None``.
+        overwrite: replace an existing ``record`` file (once the new one is finished).
         cycle: period of the scripted lap pattern [s].
         user_faults, demonstrator_faults: link faults for the two Falcons.
         chair_silent_after: the chair stops sending (heartbeat loss) at this time [s].
@@ -52,6 +54,7 @@ class SimSessionConfig:
     realtime: bool = False
     channel: str | None = None
     record: str | None = None
+    overwrite: bool = False
     cycle: float = 12.0
     user_faults: LinkFaults | None = None
     demonstrator_faults: LinkFaults | None = None
@@ -145,7 +148,7 @@ def build_sim_session(
             "learner_hz": cfg.runner.learner_hz,
             "backend": "sim",
         }
-        rec = Recorder(cfg.record, meta, threaded=cfg.realtime)
+        rec = Recorder(cfg.record, meta, threaded=cfg.realtime, overwrite=cfg.overwrite)
     haptics = HapticLoop(
         user,
         demo,
@@ -183,18 +186,20 @@ def run_sim_session(
     ``step`` and ``state`` as in :func:`build_sim_session` (default: an untrained Table 1
     LAD model); the learned state is ``runner.state``."""
     runner, chair = build_sim_session(cfg, step, state, clock)
-    try:
-        if cfg.realtime:
-            runner.run_realtime(cfg.duration)
-        else:
-            runner.run_lockstep(cfg.duration)
-    finally:
+    with safe_stop_signals():  # SIGTERM/SIGHUP: the Ctrl-C path, the file finished
         try:
-            summary = runner.close()
-            chair.tick()
+            if cfg.realtime:
+                runner.run_realtime(cfg.duration)
+            else:
+                runner.run_lockstep(cfg.duration)
         finally:
-            for bus in (runner.link.bus, chair.bus):
-                bus.shutdown()
+            with signals_deferred():
+                try:
+                    summary = runner.close()
+                    chair.tick()
+                finally:
+                    for bus in (runner.link.bus, chair.bus):
+                        bus.shutdown()
     summary["chair"] = {
         "pose": chair.pose.tolist(),
         "velocity": chair.velocity.tolist(),

@@ -33,6 +33,8 @@ from ladjax.policy.model import LADState, PolicyOutput, step
 
 
 def as_batch(demo: Demonstration) -> Demonstration:
+    """``demo`` with a leading batch axis ``(N, T)`` (``N = 1`` for one ``(T,)``), checked;
+    shared with :mod:`ladjax.policy.sweeps`."""
     if not isinstance(demo, Demonstration):
         raise TypeError(f"demo: expected ladjax.data.Demonstration, got {type(demo).__name__}")
     if len(demo.batch_shape) > 1:

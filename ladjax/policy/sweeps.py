@@ -25,6 +25,7 @@ minutes on an H100 (XLA warns of very slow compiles of loop fusions); with
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import functools
 import itertools
@@ -41,6 +42,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from ladjax._jit import lazy_jit
 from ladjax.data.demonstration import Demonstration
+from ladjax.data.jsonable import json_default
 from ladjax.policy import metrics
 from ladjax.policy.config import LADConfig, LADParams, check_traced
 from ladjax.policy.model import (
@@ -306,19 +308,26 @@ class SweepResult(NamedTuple):
         lines += ["  ".join(x.rjust(w) for x, w in zip(r, widths, strict=True)) for r in cells]
         return "\n".join(lines)
 
-    def save(self, path: str | os.PathLike) -> None:
-        """Write the rows as JSON (``.json``) or CSV (any other suffix)."""
+    def save(self, path: str | os.PathLike, *, overwrite: bool = False) -> None:
+        """Write the rows as JSON (``.json``) or CSV (any other suffix; a cell that holds one
+        value per mixture is its JSON list, quoted). An existing file is an error unless
+        ``overwrite``."""
         path = os.fspath(path)
+        mode = "w" if overwrite else "x"
+        if not overwrite and os.path.exists(path):
+            raise FileExistsError(f"{path}: exists; pass overwrite=True to replace it")
         rows = self.rows()
         if path.endswith(".json"):
-            with open(path, "w") as f:
-                json.dump(rows, f, indent=1)
+            with open(path, mode) as f:
+                json.dump(rows, f, indent=1, default=json_default)
             return
         keys = list(rows[0]) if rows else []
-        with open(path, "w") as f:
-            f.write(",".join(keys) + "\n")
-            for r in rows:
-                f.write(",".join(str(r[k]).replace(",", " ") for k in keys) + "\n")
+        with open(path, mode, newline="") as f:
+            writer = csv.writer(f)
+            writer.writerow(keys)
+            for r in rows:  # a list cell (one value per mixture) as its JSON text
+                cells = [json.dumps(r[k]) if isinstance(r[k], list) else r[k] for k in keys]
+                writer.writerow(cells)
 
 
 def _map_configs(fn, states: LADState) -> LADState:
