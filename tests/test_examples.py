@@ -54,6 +54,7 @@ SMALL = {
     "sogp_classifier.py": [],
     "study_w_h_w_gen.py": ["--tiny", "--out", "{tmp}/study"],
     "sogp_mackey_glass.py": [],
+    "sogp_one_sample_at_a_time.py": ["--steps", "120"],
     "train_from_recordings.py": ["--out", "{tmp}/train"],
 }
 

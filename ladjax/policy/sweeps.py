@@ -48,6 +48,7 @@ from ladjax.policy.config import LADConfig, LADParams, check_traced
 from ladjax.policy.model import (
     LADState,
     PolicyOutput,
+    StepOptions,
     count_experts,
     init,
     log_likelihood,
@@ -131,7 +132,7 @@ batched_init = functools.wraps(_batched_init)(jax.jit(_batched_init, static_argn
 def batched_step(config: LADConfig, *, how_outputs: bool = True):
     """``step`` vmapped over configurations sharing one observation stream:
     ``(states, obs, label) -> (states, outputs)`` with states laid out as :data:`STATE_AXES`.
-    ``how_outputs`` as in :func:`~ladjax.policy.model.step`.
+    ``how_outputs`` as in :class:`~ladjax.policy.model.StepOptions`.
 
     Each mixture routes over the experts that some configuration uses: one past the
     highest active slot over all configurations (the largest expert count, as slots fill in
@@ -140,7 +141,8 @@ def batched_step(config: LADConfig, *, how_outputs: bool = True):
     bases of the rest."""
 
     def one(state, obs, label, bound):
-        return step(config, state, obs, label, how_outputs=how_outputs, route_bound=bound)
+        options = StepOptions(how_outputs=how_outputs, route_bound=bound)
+        return step(config, state, obs, label, options=options)
 
     vstep = jax.vmap(one, in_axes=(STATE_AXES, None, None, None), out_axes=(STATE_AXES, 0))
 
