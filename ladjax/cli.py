@@ -31,7 +31,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     ),
     "run": (
         "ladjax.commands.run",
-        "Run a paired-haptic session with the LAD model (simulated devices).",
+        "Run a paired-haptic session with the LAD model (simulated or real devices).",
     ),
 }
 

@@ -7,6 +7,8 @@ import json
 
 import click
 
+from ladjax.commands._backends import backend_errors, backend_options, rig_kwargs
+
 
 def _ms(d: dict, key: str) -> str:
     return f"{d.get(key, float('nan')):.3f} ms"
@@ -70,21 +72,6 @@ def session_options(f):
     for opt in reversed(
         [
             click.option(
-                "--falcon",
-                type=click.Choice(["sim"]),
-                default="sim",
-                show_default=True,
-                help="Haptic backend (real Falcons: use the Python API, see the README).",
-            ),
-            click.option(
-                "--can",
-                "can_iface",
-                type=click.Choice(["virtual"]),
-                default="virtual",
-                show_default=True,
-                help="python-can interface of the simulated chair.",
-            ),
-            click.option(
                 "--duration",
                 type=float,
                 default=60.0,
@@ -133,9 +120,9 @@ def session_options(f):
             ),
             click.option(
                 "--realtime/--fast",
-                default=False,
-                show_default=True,
-                help="Wall-clock loops with a force-loop thread, or simulated time.",
+                default=None,
+                help="Wall-clock loops with a force-loop thread, or simulated time "
+                "[default: real-time exactly when a device or the bus is real].",
             ),
             click.option(
                 "--rt-priority",
@@ -153,7 +140,7 @@ def session_options(f):
         ]
     ):
         f = opt(f)
-    return f
+    return backend_options(f)
 
 
 _PYTHON_WORDS = {"True": True, "False": False, "None": None}
@@ -211,8 +198,6 @@ def run_session(
     mode,
     record=None,
     *,
-    falcon="sim",
-    can_iface="virtual",
     duration=60.0,
     model_path=None,
     save_path=None,
@@ -220,31 +205,37 @@ def run_session(
     capacity=None,
     adapt=None,
     overrides=(),
-    realtime=False,
+    realtime=None,
     rt_priority=None,
     limited=True,
+    **backends,
 ):
-    """Run one simulated session around the LAD step; returns its summary."""
+    """Run one session around the LAD step on the chosen backends (the keyword arguments of
+    :func:`~ladjax.commands._backends.backend_options`); returns its summary."""
+    from ladjax.io.rig import RigConfig, run_rig_session
     from ladjax.io.runner import RunnerConfig
-    from ladjax.io.session import SimSessionConfig, run_sim_session
 
-    if rt_priority is not None and not realtime:
+    if rt_priority is not None and realtime is False:
         raise click.UsageError("--rt-priority needs --realtime")
     model, state = build_model(model_path, k_max, capacity, adapt, overrides)
-    cfg = SimSessionConfig(
+    cfg = RigConfig(
         duration=duration,
         mode=mode,
         limited=limited,
         realtime=realtime,
         record=record,
         runner=RunnerConfig(mode=mode, rt_priority=rt_priority),
+        **rig_kwargs(backends),
     )
-    summary, runner, _ = run_sim_session(cfg, step=model, state=state)
+    with backend_errors():
+        summary, runner = run_rig_session(cfg, step=model, state=state)
     if save_path:
         runner.save_model(save_path)
         summary["saved_model"] = save_path
     if model_path:
         summary["loaded_model"] = model_path
+    if cfg.can_log:
+        summary["can_log"] = cfg.can_log
     return summary
 
 
@@ -267,8 +258,9 @@ def run_session(
 )
 @click.option("--json", "as_json", is_flag=True, help="Print the full summary as JSON.")
 def command(mode, record, as_json, **options):
-    """Run a paired-haptic session on simulated Falcons and a chair on a virtual CAN bus,
-    with the LAD model learning (demonstrate) or assisting (assist)."""
+    """Run a paired-haptic session with the LAD model learning (demonstrate) or assisting
+    (assist): simulated Falcons and a simulated chair on a virtual CAN bus by default, real
+    Falcons (--falcon ftdi) and a real chair (--can socketcan:can0, ...) when asked."""
     if mode == "assist" and options["model_path"] is None:
         click.echo(
             "note: assisting with an untrained model (no --model): it will not take over",

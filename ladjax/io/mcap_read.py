@@ -165,6 +165,7 @@ def read_recording(path: str | os.PathLike) -> Recording:
     if len(data) < 8 or not data.startswith(b"\x89MCAP"):
         raise ValueError(f"{path}: not an MCAP file")
     channels: dict[int, str] = {}
+    other: set[int] = set()  # channels of the standard view: read by ROS 2 tools, not here
     messages: list = []
     stats = None
     saw_footer = False
@@ -178,6 +179,8 @@ def read_recording(path: str | os.PathLike) -> Recording:
         nonlocal stats
         if isinstance(r, Channel):
             channels[r.id] = r.topic
+            if r.message_encoding != "json":  # the standard (ROS 2, cdr) view
+                other.add(r.id)
         elif isinstance(r, Message):
             messages.append(r)
         elif isinstance(r, Metadata) and r.name == "ladjax":
@@ -251,6 +254,9 @@ def read_recording(path: str | os.PathLike) -> Recording:
         topic = channels.get(m.channel_id)
         if topic is None:
             rec.lost["unknown_channel"] += 1
+            continue
+        if m.channel_id in other:
+            read += 1
             continue
         try:
             payload = json.loads(m.data)

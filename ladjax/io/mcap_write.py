@@ -38,6 +38,7 @@ from typing import Any
 
 import numpy as np
 
+from ladjax.io import ros2_messages
 from ladjax.io.realtime import set_realtime_priority
 
 try:  # optional: the [io] extra
@@ -54,7 +55,9 @@ except ImportError:  # pragma: no cover
 SCHEMA_NAME = "ladjax.json"
 _PRIORITY = object()
 PROFILE = "ladjax"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""1: ladjax JSON topics only; 2: also the standard ROS 2 view (:mod:`ladjax.io.ros2_messages`).
+Both read the same: the JSON topics did not change."""
 
 
 def _jsonable(x: Any) -> Any:
@@ -84,6 +87,10 @@ class Recorder:
         chunk_size: MCAP chunk size [bytes].
         overwrite: replace an existing ``path`` (when the new file is finished); without it
             an existing file is refused.
+        standard: also write each sample as a standard ROS 2 message (``ros2msg`` schema,
+            ``cdr`` encoding; see :mod:`ladjax.io.ros2_messages`), so Foxglove and ROS 2
+            tools read the recording with their own types. Needs ``rosbags``; without it
+            only the JSON topics are written.
 
     The recording is written to :attr:`partial_path` (``path`` + ``.partial``, in the same
     folder) and renamed to ``path`` by :meth:`close`, so an existing file survives until
@@ -103,6 +110,7 @@ class Recorder:
         flush_interval: float = 0.5,
         chunk_size: int = 256 * 1024,
         overwrite: bool = False,
+        standard: bool = True,
     ) -> None:
         if Writer is None:
             raise ImportError("recording needs mcap: pip install 'ladjax[io]'")
@@ -125,6 +133,8 @@ class Recorder:
             SCHEMA_NAME, "jsonschema", json.dumps({"type": "object"}).encode()
         )
         self._channels: dict[str, int] = {}
+        self._standard = standard and ros2_messages.available()
+        self._ros_schemas: dict[str, int] = {}
         self._lock = threading.Lock()
         self.flush_interval = float(flush_interval)
         self._last_flush: float | None = None
@@ -133,7 +143,11 @@ class Recorder:
         """File size after each flush: a crash loses nothing before the last of these."""
         self._closed = False
         self._error: BaseException | None = None
-        meta = {"format_version": FORMAT_VERSION, **dict(metadata or {})}
+        meta = {
+            "format_version": FORMAT_VERSION,
+            "standard_topics": self._standard,
+            **dict(metadata or {}),
+        }
         self._w.add_metadata(
             "ladjax", {k: json.dumps(v, default=_jsonable) for k, v in meta.items()}
         )
@@ -152,15 +166,41 @@ class Recorder:
             self._channels[topic] = cid
         return cid
 
+    def _ros_channel(self, topic: str, typename: str) -> int:
+        cid = self._channels.get(topic)
+        if cid is None:
+            sid = self._ros_schemas.get(typename)
+            if sid is None:
+                sid = self._w.register_schema(
+                    ros2_messages.schema_name(typename),
+                    "ros2msg",
+                    ros2_messages.schema_text(typename),
+                )
+                self._ros_schemas[typename] = sid
+            cid = self._w.register_channel(topic, "cdr", sid)
+            self._channels[topic] = cid
+        return cid
+
     def _write_now(self, topic: str, t: float, payload, flush: bool) -> None:
         if callable(payload):
             payload = payload()
         ns = max(round(t * 1e9), 0)
+        standard = (
+            list(ros2_messages.standard_messages(topic, t, payload)) if self._standard else ()
+        )
         with self._lock:
             self._w.add_message(
                 self._channel(topic), log_time=ns, data=encode_payload(payload), publish_time=ns
             )
             self.messages += 1
+            for ros_topic, ts, typename, msg in standard:
+                ts_ns = max(round(ts * 1e9), 0)
+                self._w.add_message(
+                    self._ros_channel(ros_topic, typename),
+                    log_time=ts_ns,
+                    data=ros2_messages.serialize(msg, typename),
+                    publish_time=ts_ns,
+                )
             if self._last_flush is None:
                 self._last_flush = t
             if flush or t - self._last_flush >= self.flush_interval:

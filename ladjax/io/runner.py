@@ -607,11 +607,12 @@ class Runner:
             self.labelled_steps += 1
             self.agreed_steps += int(assist == p.h)
         if self.recorder is not None:
-            payload = {"k": p.k, "command": command, "assist": assist}
-            try:
-                payload["p_help"] = float(np.asarray(output_field(p.output, "p_help")))
-            except (AttributeError, KeyError, TypeError):
-                pass
+            payload = {"k": p.k, "command": command, "assist": assist, "h": p.h}
+            for name in ("p_help", "action_var", "action_noise"):
+                try:
+                    payload[name] = float(np.asarray(output_field(p.output, name)))
+                except (AttributeError, KeyError, TypeError):
+                    pass
             self.recorder.write("/policy/output", p.t_obs, payload)
 
     def _wait_steps(self) -> None:
