@@ -29,6 +29,10 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
         "ladjax.commands.train",
         "Train a LAD model offline on recorded demonstrations; save it.",
     ),
+    "export": (
+        "ladjax.commands.export",
+        "Export a recording to a ROS 2 bag with standard message types.",
+    ),
     "run": (
         "ladjax.commands.run",
         "Run a paired-haptic session with the LAD model (simulated or real devices).",

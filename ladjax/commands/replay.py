@@ -4,9 +4,29 @@ from __future__ import annotations
 
 import click
 
+from ladjax.commands._topics import is_ros_input, parse_topics, topic_option
+
+CAN_LOG_SUFFIXES = (".log", ".asc", ".blf", ".trc", ".csv")
+
+
+def _read_input(path, topic_map):
+    from ladjax.io.can_log import read_can_log
+    from ladjax.io.record import read_recording
+    from ladjax.io.ros2_bag import read_ros
+    from ladjax.io.ros2_messages import MissingRosbags
+
+    try:
+        if path.lower().endswith(CAN_LOG_SUFFIXES):
+            return read_can_log(path)
+        if is_ros_input(path):
+            return read_ros(path, parse_topics(topic_map))
+        return read_recording(path)
+    except (MissingRosbags, ValueError) as err:
+        raise click.ClickException(str(err)) from None
+
 
 @click.command("replay")
-@click.argument("recording", type=click.Path(exists=True, dir_okay=False))
+@click.argument("recording", type=click.Path(exists=True))
 @click.option(
     "--model",
     "model_path",
@@ -35,9 +55,14 @@ import click
     show_default=True,
     help="What to compile: the learner's samples or raw streams.",
 )
-def command(recording, model_path, save_path, npz, source):
+@topic_option
+def command(recording, model_path, save_path, npz, source, topic_map):
     """Replay RECORDING's learner inputs through the same jitted LAD step (the recorded
-    config) and compare the state with the recorded digests, bitwise."""
+    config) and compare the state with the recorded digests, bitwise.
+
+    RECORDING may also be a ROS 2 bag or another tool's MCAP file (topics mapped with
+    --topic), or a CAN log (.log candump, .asc, .blf): those are read and, with --npz,
+    compiled (they hold no learner steps to replay)."""
     from ladjax.data.demonstration import save_demonstrations
     from ladjax.io.record import (
         compile_demonstration,
@@ -48,7 +73,7 @@ def command(recording, model_path, save_path, npz, source):
     )
     from ladjax.policy import count_experts, load_model, save_model
 
-    rec = read_recording(recording)
+    rec = _read_input(recording, topic_map)
     click.echo(
         f"{recording}: {sum(len(v) for v in rec.topics.values())} messages on "
         f"{len(rec.topics)} topics" + (" (truncated: read up to the cut)" if rec.truncated else "")

@@ -8,6 +8,8 @@ import math
 import click
 from tqdm.auto import tqdm
 
+from ladjax.commands._topics import is_ros_input, load_ros_demonstration, parse_topics, topic_option
+
 
 def _fmt(x: float, spec: str = ".3f") -> str:
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, spec)
@@ -27,12 +29,12 @@ def _row(name: str, s: dict) -> str:
 
 
 @click.command("train")
-@click.argument("demos", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False))
+@click.argument("demos", nargs=-1, required=True, type=click.Path(exists=True))
 @click.option(
     "--test",
     "test_paths",
     multiple=True,
-    type=click.Path(exists=True, dir_okay=False),
+    type=click.Path(exists=True),
     help="A demonstration to score in test mode after training (repeatable).",
 )
 @click.option(
@@ -60,9 +62,13 @@ def _row(name: str, s: dict) -> str:
     help="How-to-Help initial user length-scale [Table 1: 0.1; `ladjax reproduce` uses 1.0].",
 )
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), help="Write the scores.")
-def command(demos, test_paths, model_path, out_path, k_max, capacity, how_l_user, json_path):
-    """Replay DEMOS (.npz demonstration arrays or .mcap recordings, in order) through one LAD
-    model, predicting each step before learning it, then save the model.
+@topic_option
+def command(
+    demos, test_paths, model_path, out_path, k_max, capacity, how_l_user, json_path, topic_map
+):
+    """Replay DEMOS (.npz demonstration arrays, .mcap recordings, ROS 2 bags or other
+    tools' ROS 2 .mcap files, in order) through one LAD model, predicting each step before
+    learning it, then save the model. --topic maps the roles to a ROS file's topics.
 
     Prints each demonstration's prequential scores (and, with --test, the test scores):
     steps, % of steps with help, AUC of p(h), RMSE of the action over h = 1 steps
@@ -89,11 +95,16 @@ def command(demos, test_paths, model_path, out_path, k_max, capacity, how_l_user
             raise click.ClickException(str(err)) from err
     rate_hz = cfg.rate_hz if cfg is not None else LADConfig().rate_hz
 
+    topics = parse_topics(topic_map)
+
     def load(paths):
         named = []
         for p in paths:
             try:
-                got = load_demonstration_files([p], rate_hz=rate_hz)
+                if is_ros_input(p):
+                    got = [load_ros_demonstration(p, topics, rate_hz)]
+                else:
+                    got = load_demonstration_files([p], rate_hz=rate_hz)
             except ValueError as err:
                 raise click.ClickException(str(err)) from err
             named += [(p if len(got) == 1 else f"{p}[{i}]", d) for i, d in enumerate(got)]
