@@ -194,6 +194,8 @@ def _ros_messages(path: Path, topics: set[str]) -> Iterator[tuple[str, float, ob
         store = ros2_messages.typestore()
         with Reader(bag) as reader:
             conns = [c for c in reader.connections if c.topic in topics]
+            if not conns:  # (an empty selection would read every connection)
+                return
             for conn, ts, raw in reader.messages(connections=conns):
                 yield conn.topic, ts * 1e-9, store.deserialize_cdr(raw, conn.msgtype)
         return
