@@ -92,8 +92,11 @@ BACKEND_KEYS = (
 def rig_kwargs(options: dict) -> dict:
     """Pop the backend options out of a command's keyword arguments, as
     :class:`~ladjax.io.rig.RigConfig` fields."""
+    from ladjax.io.rig import parse_falcon
+
     o = {k: options.pop(k, None) for k in BACKEND_KEYS}
     falcon = o["falcon"] or "sim"
+    parse_falcon(falcon, "--falcon")  # an error names the option the user gave
     return {
         "user_falcon": o["user_falcon"] or falcon,
         "demonstrator_falcon": o["demonstrator_falcon"] or falcon,

@@ -218,16 +218,16 @@ def run_session(
     if rt_priority is not None and realtime is False:
         raise click.UsageError("--rt-priority needs --realtime")
     model, state = build_model(model_path, k_max, capacity, adapt, overrides)
-    cfg = RigConfig(
-        duration=duration,
-        mode=mode,
-        limited=limited,
-        realtime=realtime,
-        record=record,
-        runner=RunnerConfig(mode=mode, rt_priority=rt_priority),
-        **rig_kwargs(backends),
-    )
     with backend_errors():
+        cfg = RigConfig(
+            duration=duration,
+            mode=mode,
+            limited=limited,
+            realtime=realtime,
+            record=record,
+            runner=RunnerConfig(mode=mode, rt_priority=rt_priority),
+            **rig_kwargs(backends),
+        )
         summary, runner = run_rig_session(cfg, step=model, state=state)
     if save_path:
         runner.save_model(save_path)
