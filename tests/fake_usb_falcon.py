@@ -5,9 +5,9 @@ Falcon behind it, for testing the ``--falcon ftdi`` path through the real pyftdi
 descriptors and strings, claim it and send it FTDI control requests exactly as they would a
 real device. Behind the chip, the unit starts in its bootloader, which echoes every byte
 (the firmware upload check); the first ``SET_BAUDRATE`` request after the upload (the
-switch to the run rate) starts the "firmware", a :class:`~ladjax.io.falcon.sim.SimFirmware` that answers the
-host's 16-byte frames with encoder frames. Bulk IN packets carry FTDI's two modem-status
-bytes, as the chip sends them.
+switch to the run rate) starts the "firmware", a :class:`~ladjax.io.falcon.sim.SimFirmware`
+that answers the host's 16-byte frames with encoder frames. Bulk IN packets carry FTDI's
+two modem-status bytes, as the chip sends them.
 """
 
 from __future__ import annotations

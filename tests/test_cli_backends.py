@@ -17,7 +17,7 @@ from ladjax.io.can_log import read_frames, write_can_log
 
 pytest.importorskip("pyftdi")
 
-import fake_usb_falcon as fake  # noqa: E402
+import fake_usb_falcon as fake
 
 
 def _json(output: str) -> dict:
@@ -139,8 +139,7 @@ def test_can_log_round_trip_is_exact(tmp_path, suffix):
         {"EStop_Reason": 2},
     ]
     frames = [
-        encode(names[i % 3], sigs[i % 3], i % 16, timestamp=float(t))
-        for i, t in enumerate(stamps)
+        encode(names[i % 3], sigs[i % 3], i % 16, timestamp=float(t)) for i, t in enumerate(stamps)
     ]
     path = tmp_path / f"x.{suffix}"
     assert write_can_log(frames, path) == len(frames)

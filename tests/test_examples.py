@@ -15,6 +15,7 @@ EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
 # script -> extra arguments that keep the run short (the script's own defaults otherwise)
 SMALL = {
+    "ros2_export_import.py": ["--out", "{tmp}/ros2", "--duration", "4"],
     "confidence_gate_closed_loop.py": [
         "--gates",
         "none",

@@ -14,15 +14,15 @@ from hypothesis import strategies as st
 pytest.importorskip("rosbags")
 pytest.importorskip("mcap_ros2")
 
-from mcap.reader import make_reader  # noqa: E402
-from mcap_ros2.decoder import DecoderFactory  # noqa: E402
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
 
-from ladjax.cli import main  # noqa: E402
-from ladjax.io import ros2_messages as rm  # noqa: E402
-from ladjax.io.compile import compile_demonstration  # noqa: E402
-from ladjax.io.record import read_recording  # noqa: E402
-from ladjax.io.ros2_bag import export_ros2_bag, read_any, read_ros  # noqa: E402
-from ladjax.io.session import SimSessionConfig, run_sim_session  # noqa: E402
+from ladjax.cli import main
+from ladjax.io import ros2_messages as rm
+from ladjax.io.compile import compile_demonstration
+from ladjax.io.record import read_recording
+from ladjax.io.ros2_bag import read_any, read_ros
+from ladjax.io.session import SimSessionConfig, run_sim_session
 
 
 @pytest.fixture(scope="module")
@@ -50,7 +50,7 @@ def test_recording_decodes_with_mcaps_ros2_decoder_with_types_and_values(recordi
     got = _decoded(recording)
     for topic, typename in rm.TOPICS.items():
         assert {s for s, _, _ in got[topic]} == {typename}, topic
-    ns = lambda t: round(t * 1e9)  # noqa: E731
+    ns = lambda t: round(t * 1e9)
     # laser: one LaserScan per /laser sample, 15 beams, right to left, same ranges (float32)
     assert len(got["/scan"]) == len(rec["/laser"])
     for (t, p), (_, log_time, m) in zip(rec["/laser"], got["/scan"], strict=True):
@@ -126,7 +126,9 @@ def _same(a, b):
 @pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
 def test_ros2_bag_round_trip_is_exact(recording, tmp_path, storage):
     bag = tmp_path / "out.bag"
-    r = CliRunner().invoke(main, ["export", str(recording), "--ros2", str(bag), "--storage", storage])
+    r = CliRunner().invoke(
+        main, ["export", str(recording), "--ros2", str(bag), "--storage", storage]
+    )
     assert r.exit_code == 0, r.output
     original = compile_demonstration(recording, source="raw")
     assert original.label.h.sum() > 0
@@ -158,12 +160,16 @@ def _foreign_bag(path, n=40):
         c_s = w.add_connection("/base_scan", "sensor_msgs/msg/LaserScan", typestore=store)
         for i in range(n):
             ns = 10**9 + i * 10**8  # 10 Hz from t = 1 s
-            tw = lambda x: T["geometry_msgs/msg/Twist"](  # noqa: E731
+            tw = lambda x: T["geometry_msgs/msg/Twist"](
                 linear=V(x=x[0], y=0.0, z=0.0), angular=V(x=0.0, y=0.0, z=x[1])
             )
             w.write(c_u, ns, store.serialize_cdr(tw(u[i]), "geometry_msgs/msg/Twist"))
             w.write(c_a, ns, store.serialize_cdr(tw(a[i]), "geometry_msgs/msg/Twist"))
-            w.write(c_h, ns, store.serialize_cdr(T["std_msgs/msg/Bool"](data=bool(h[i])), "std_msgs/msg/Bool"))
+            w.write(
+                c_h,
+                ns,
+                store.serialize_cdr(T["std_msgs/msg/Bool"](data=bool(h[i])), "std_msgs/msg/Bool"),
+            )
             odo = rm.odometry(ns * 1e-9, v[i])
             w.write(c_o, ns, store.serialize_cdr(odo, "nav_msgs/msg/Odometry"))
             scan = rm.laser_scan(ns * 1e-9, np.zeros(15))
@@ -242,7 +248,11 @@ def test_format_1_recordings_still_read(tmp_path):
         with Recorder(p, {}, standard=standard) as rec:
             for i in range(20):
                 t = 0.1 * i
-                rec.write("/user/command", t, {"user": [0.1 * i, -0.1], "demonstrator": [0, 0], "h": i > 9})
+                rec.write(
+                    "/user/command",
+                    t,
+                    {"user": [0.1 * i, -0.1], "demonstrator": [0, 0], "h": i > 9},
+                )
                 rec.write("/chair/odometry", t, {"velocity": [0.05 * i, 0.0]})
                 rec.write("/laser", t, {"ranges": [1.0 + i] * 15})
     a, b = read_recording(paths[True]), read_recording(paths[False])

@@ -66,7 +66,6 @@ def command(recording, model_path, save_path, npz, source, topic_map):
     from ladjax.data.demonstration import save_demonstrations
     from ladjax.io.record import (
         compile_demonstration,
-        read_recording,
         recorded_model,
         replay,
         state_digest,

@@ -68,7 +68,9 @@ def parse_topic_map(items) -> dict[str, str]:
         role, sep, topic = str(item).partition("=")
         role = ALIASES.get(role.strip(), role.strip())
         if not sep or not topic.strip():
-            raise ValueError(f"--topic: expected ROLE=TOPIC, e.g. user_cmd=/joy/cmd_vel, got {item!r}")
+            raise ValueError(
+                f"--topic: expected ROLE=TOPIC, e.g. user_cmd=/joy/cmd_vel, got {item!r}"
+            )
         if role not in ROLES:
             raise ValueError(f"--topic: unknown role {role!r} (roles: {', '.join(ROLES)})")
         out[role] = topic.strip()
@@ -180,10 +182,12 @@ def is_ladjax_recording(path: str | os.PathLike) -> bool:
 
 def _ros_messages(path: Path, topics: set[str]) -> Iterator[tuple[str, float, object]]:
     """``(topic, t [s], message)`` of the wanted topics of a ROS 2 bag or ROS 2 MCAP file."""
-    AnyReader, _, _ = _rosbags()
+    _rosbags()  # says what to install
     bag = path
-    if path.is_file() and path.suffix.lower() in (".db3", ".mcap") and (
-        (path.parent / "metadata.yaml").exists()
+    if (
+        path.is_file()
+        and path.suffix.lower() in (".db3", ".mcap")
+        and ((path.parent / "metadata.yaml").exists())
     ):
         bag = path.parent
     if bag.is_dir():
@@ -262,9 +266,7 @@ def read_ros(path: str | os.PathLike, topics: Mapping[str, str] | None = None) -
         cmds.append((t, {"user": u, "demonstrator": a, "h": h}))
     rec.topics["/user/command"] = cmds
     rec.topics["/chair/command"] = [(t, {"command": _twist(m)}) for t, m in got["cmd_vel"]]
-    rec.topics["/chair/odometry"] = [
-        (t, {"velocity": _twist(m.twist)}) for t, m in got["odom"]
-    ]
+    rec.topics["/chair/odometry"] = [(t, {"velocity": _twist(m.twist)}) for t, m in got["odom"]]
     rec.topics["/laser"] = [
         (t, {"ranges": laser_segments(m.ranges, m.angle_min, m.angle_increment, m.range_max)})
         for t, m in got["scan"]
