@@ -4,10 +4,12 @@ with a short report; it can start from a saved model and save the learned one.""
 from __future__ import annotations
 
 import json
+import sys
 
 import click
 
 from ladjax.commands._backends import backend_errors, backend_options, rig_kwargs
+from ladjax.commands._paths import check_output, force_option, positive_finite
 
 
 def _ms(d: dict, key: str) -> str:
@@ -76,6 +78,7 @@ def session_options(f):
                 type=float,
                 default=60.0,
                 show_default=True,
+                callback=positive_finite,
                 help="Session length [s].",
             ),
             click.option(
@@ -95,13 +98,13 @@ def session_options(f):
             ),
             click.option(
                 "--k-max",
-                type=int,
+                type=click.IntRange(min=1),
                 default=None,
                 help="Experts per mixture of a new model [default: 50, Table 1].",
             ),
             click.option(
                 "--capacity",
-                type=int,
+                type=click.IntRange(min=1),
                 default=None,
                 help="Basis vectors per expert of a new model [default: 50, Table 1].",
             ),
@@ -131,6 +134,7 @@ def session_options(f):
                 help="With --realtime: SCHED_FIFO priority of the loops (Linux, needs "
                 "CAP_SYS_NICE or an rtprio limit).",
             ),
+            force_option,
             click.option(
                 "--limited/--no-limited",
                 default=True,
@@ -185,7 +189,7 @@ def build_model(model_path, k_max, capacity, adapt, overrides=()):
     changes.update({k: v for k, v in options.items() if v is not None})
     try:
         config = LADConfig().replace(**changes)
-    except (TypeError, ValueError) as err:
+    except (TypeError, ValueError, AttributeError) as err:
         field = str(err).partition(":")[0]
         hint = "--set"
         if options.get(field) is not None:
@@ -208,27 +212,43 @@ def run_session(
     realtime=None,
     rt_priority=None,
     limited=True,
+    force=False,
+    record_hint="--record",
     **backends,
 ):
     """Run one session around the LAD step on the chosen backends (the keyword arguments of
-    :func:`~ladjax.commands._backends.backend_options`); returns its summary."""
+    :func:`~ladjax.commands._backends.backend_options`); returns its summary. Every output
+    path is checked first; ``SIGTERM``/``SIGHUP`` stop the session safely (the chair
+    stopped, the fault recorded, the file finished) and exit with ``128 + signal``."""
+    from ladjax.io.realtime import StopSignal
     from ladjax.io.rig import RigConfig, run_rig_session
     from ladjax.io.runner import RunnerConfig
 
     if rt_priority is not None and realtime is False:
         raise click.UsageError("--rt-priority needs --realtime")
+    check_output(save_path, force, "--save-model")
+    check_output(record, force, record_hint)
     model, state = build_model(model_path, k_max, capacity, adapt, overrides)
-    with backend_errors():
-        cfg = RigConfig(
-            duration=duration,
-            mode=mode,
-            limited=limited,
-            realtime=realtime,
-            record=record,
-            runner=RunnerConfig(mode=mode, rt_priority=rt_priority),
-            **rig_kwargs(backends),
-        )
-        summary, runner = run_rig_session(cfg, step=model, state=state)
+    check_output(backends.get("can_log"), force, "--can-log")
+    try:
+        with backend_errors():
+            cfg = RigConfig(
+                duration=duration,
+                mode=mode,
+                limited=limited,
+                realtime=realtime,
+                record=record,
+                overwrite=force,
+                runner=RunnerConfig(mode=mode, rt_priority=rt_priority),
+                **rig_kwargs(backends),
+            )
+            summary, runner = run_rig_session(cfg, step=model, state=state)
+    except StopSignal as stop:
+        done = f"; the recording is in {record}" if record else ""
+        click.echo(f"stopped by {stop.name}: the chair was stopped{done}", err=True)
+        sys.exit(128 + stop.signum)
+    except (OSError, ValueError) as err:  # e.g. a partial file of an interrupted session
+        raise click.ClickException(str(err)) from err
     if save_path:
         runner.save_model(save_path)
         summary["saved_model"] = save_path

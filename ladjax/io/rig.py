@@ -407,14 +407,18 @@ def build_rig_session(
 def run_rig_session(cfg: RigConfig, step=None, state=None, **kwargs) -> tuple[dict, Runner]:
     """Build, run and close a session; returns (summary, runner). The learned state is
     ``runner.state``."""
+    from ladjax.io.realtime import safe_stop_signals, signals_deferred
+
     runner, chair = build_rig_session(cfg, step, state, **kwargs)
-    try:
-        if runner.realtime_session:  # type: ignore[attr-defined]
-            runner.run_realtime(cfg.duration)
-        else:
-            runner.run_lockstep(cfg.duration)
-    finally:
-        summary = runner.close()
+    with safe_stop_signals():  # SIGTERM/SIGHUP: the Ctrl-C path, the chair stopped
+        try:
+            if runner.realtime_session:  # type: ignore[attr-defined]
+                runner.run_realtime(cfg.duration)
+            else:
+                runner.run_lockstep(cfg.duration)
+        finally:
+            with signals_deferred():
+                summary = runner.close()
     if chair is not None:
         summary["chair"] = {
             "pose": chair.pose.tolist(),
