@@ -169,6 +169,39 @@ def test_replayed_devices_from_a_recording(tmp_path):
     assert s["realtime"] is False and s["devices"]["user"]["frames_ok"] > 0
     r = CliRunner().invoke(main, ["run", "--falcon", "replay:/no/such.mcap"])
     assert r.exit_code == 2 and "no such recording" in r.output
+    # replay --live: the recorded devices drive a whole session (same backend options)
+    r = CliRunner().invoke(main, ["replay", str(rec), "--live"])
+    assert r.exit_code == 0, r.output
+    user = [ln for ln in r.output.splitlines() if ln.startswith("user:")]
+    assert user and int(user[0].split()[1]) > 0
+
+
+def test_replay_live_sends_a_can_log_with_its_timestamps(tmp_path):
+    from ladjax.io.can import encode, virtual_bus
+
+    stamps = 1000.0 + np.round(np.cumsum(np.full(50, 0.004)), 6)
+    frames = [
+        encode("VelocityCommand", {"Cmd_Linear": 0.01 * i, "Cmd_Angular": 0.0}, i % 16, float(t))
+        for i, t in enumerate(stamps)
+    ]
+    log = tmp_path / "cmds.blf"
+    write_can_log(frames, log)
+    channel = f"test-{uuid.uuid4().hex[:8]}"
+    listener = virtual_bus(channel)
+    try:
+        r = CliRunner().invoke(main, ["replay", str(log), "--live", "--can", f"virtual:{channel}"])
+        assert r.exit_code == 0, r.output
+        got = []
+        while (m := listener.recv(timeout=0.5)) is not None:
+            got.append(m)
+    finally:
+        listener.shutdown()
+    assert [(m.arbitration_id, bytes(m.data)) for m in got] == [
+        (m.arbitration_id, bytes(m.data)) for m in frames
+    ]
+    np.testing.assert_array_equal(np.round([m.timestamp for m in got], 6), stamps)
+    r = CliRunner().invoke(main, ["replay", str(log), "--live"])
+    assert r.exit_code == 2 and "give its channel" in r.output
 
 
 @pytest.mark.parametrize(

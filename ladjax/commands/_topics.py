@@ -39,7 +39,12 @@ def is_ros_input(path: str | os.PathLike) -> bool:
     p = Path(path)
     if p.is_dir() or p.suffix.lower() == ".db3":
         return True
-    return p.suffix.lower() == ".mcap" and not is_ladjax_recording(p)
+    if p.suffix.lower() != ".mcap" or not p.is_file():
+        return False
+    with open(p, "rb") as f:
+        if not f.read(8).startswith(b"\x89MCAP"):
+            return False  # not MCAP at all: the ladjax reader says so
+    return not is_ladjax_recording(p)
 
 
 def load_ros_demonstration(path, topics: dict[str, str], rate_hz: float):

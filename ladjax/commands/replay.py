@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import click
 
+from ladjax.commands._backends import backend_errors, backend_options
 from ladjax.commands._paths import check_output, force_option
 from ladjax.commands._topics import is_ros_input, parse_topics, topic_option
 
@@ -24,6 +25,65 @@ def _read_input(path, topic_map):
         return read_recording(path)
     except (MissingRosbags, ValueError) as err:
         raise click.ClickException(str(err)) from None
+
+
+def _live(recording, model_path, save_path, force, backends) -> None:
+    """``--live``: a CAN log played onto a bus, or a recording's devices driving a session."""
+    from ladjax.io.can_log import read_frames
+    from ladjax.io.rig import BackendError, open_bus, parse_can
+
+    ctx = click.get_current_context()
+    if recording.lower().endswith(CAN_LOG_SUFFIXES):
+        with backend_errors():
+            spec = parse_can(backends["can_iface"])
+            if spec.simulated:
+                raise BackendError("--can: --live sends a CAN log to a bus: give its channel")
+            try:
+                frames = read_frames(recording)
+            except ValueError as err:
+                raise click.ClickException(str(err)) from None
+            bus = open_bus(spec, backends["bitrate"])
+        n = play_frames(frames, bus)
+        click.echo(f"sent {n} frames from {recording} on {backends['can_iface']}")
+        return
+    from ladjax.commands.run import _report, run_session
+    from ladjax.io.mcap_read import read_recording
+
+    rec = read_recording(recording)
+    unset = ctx.get_parameter_source("falcon") == click.core.ParameterSource.DEFAULT
+    if unset and not backends["user_falcon"] and not backends["demonstrator_falcon"]:
+        backends["falcon"] = f"replay:{recording}"
+    mode = "demonstrate" if rec["/falcon/demonstrator"] else "manual"
+    duration = rec.metadata.get("duration")
+    if duration is None:
+        duration = max((t for msgs in rec.topics.values() for t, _ in msgs), default=0.0)
+    summary = run_session(
+        mode,
+        None,
+        duration=float(duration),
+        model_path=model_path,
+        save_path=save_path,
+        force=force,
+        **backends,
+    )
+    click.echo(_report(summary))
+    if summary.get("saved_model"):
+        click.echo(f"saved the model to {summary['saved_model']}")
+
+
+def play_frames(frames, bus) -> int:
+    """Send ``frames`` on ``bus`` with their recorded spacing (python-can's MessageSync),
+    keeping their timestamps; returns how many were sent."""
+    import can
+
+    n = 0
+    try:
+        for msg in can.MessageSync(frames, timestamps=True):
+            bus.send(msg)
+            n += 1
+    finally:
+        bus.shutdown()
+    return n
 
 
 @click.command("replay")
@@ -64,13 +124,26 @@ def _read_input(path, topic_map):
 )
 @force_option
 @topic_option
-def command(recording, model_path, save_path, npz, source, allow_loss, force, topic_map):
+@click.option(
+    "--live",
+    is_flag=True,
+    help="Re-run on backends instead: a recording's devices (--falcon replay:RECORDING unless "
+    "given) drive a whole session, its commands going to --can; a CAN log's frames are sent "
+    "on --can with their recorded timing.",
+)
+@backend_options
+def command(
+    recording, model_path, save_path, npz, source, allow_loss, force, topic_map, live, **backends
+):
     """Replay RECORDING's learner inputs through the same jitted LAD step (the recorded
     config) and compare the state with the recorded digests, bitwise.
 
     RECORDING may also be a ROS 2 bag or another tool's MCAP file (topics mapped with
     --topic), or a CAN log (.log candump, .asc, .blf): those are read and, with --npz,
     compiled (they hold no learner steps to replay)."""
+    if live:
+        _live(recording, model_path, save_path, force, backends)
+        return
     from ladjax.data.demonstration import save_demonstrations
     from ladjax.io.compile import compile_demonstration
     from ladjax.io.digest import state_digest

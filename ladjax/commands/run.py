@@ -224,8 +224,6 @@ def run_session(
     from ladjax.io.rig import RigConfig, run_rig_session
     from ladjax.io.runner import RunnerConfig
 
-    if rt_priority is not None and realtime is False:
-        raise click.UsageError("--rt-priority needs --realtime")
     check_output(save_path, force, "--save-model")
     check_output(record, force, record_hint)
     model, state = build_model(model_path, k_max, capacity, adapt, overrides)
@@ -242,6 +240,10 @@ def run_session(
                 runner=RunnerConfig(mode=mode, rt_priority=rt_priority),
                 **rig_kwargs(backends),
             )
+            if rt_priority is not None and not (
+                realtime or (realtime is None and cfg.is_hardware())
+            ):
+                raise click.UsageError("--rt-priority needs --realtime")
             summary, runner = run_rig_session(cfg, step=model, state=state)
     except StopSignal as stop:
         done = f"; the recording is in {record}" if record else ""

@@ -232,7 +232,8 @@ def read_recording(path: str | os.PathLike) -> Recording:
             if after_damage:
                 try:
                     index = MessageIndex.read(ReadDataStream(io.BytesIO(body)))
-                    rec.lost["messages"] += len(index.records)
+                    if index.channel_id not in other:  # the standard view is not counted
+                        rec.lost["messages"] += len(index.records)
                 except Exception:
                     pass
         else:
@@ -256,7 +257,6 @@ def read_recording(path: str | os.PathLike) -> Recording:
             rec.lost["unknown_channel"] += 1
             continue
         if m.channel_id in other:
-            read += 1
             continue
         try:
             payload = json.loads(m.data)
@@ -267,7 +267,10 @@ def read_recording(path: str | os.PathLike) -> Recording:
         rec.topics.setdefault(topic, []).append((m.log_time * 1e-9, payload))
     if stats is not None and rec.lost["chunks"]:
         # the summary's statistics count every message written, the lost ones included
-        unread = stats.message_count - read - rec.lost["undecodable"]
+        written = stats.message_count - sum(
+            n for c, n in stats.channel_message_counts.items() if c in other
+        )  # (the standard view's messages are not counted)
+        unread = written - read - rec.lost["undecodable"]
         rec.lost["messages"] = max(rec.lost["messages"], unread - rec.lost["unknown_channel"])
     return rec
 

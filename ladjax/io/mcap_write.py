@@ -185,9 +185,14 @@ class Recorder:
         if callable(payload):
             payload = payload()
         ns = max(round(t * 1e9), 0)
-        standard = (
-            list(ros2_messages.standard_messages(topic, t, payload)) if self._standard else ()
-        )
+        standard: list | tuple = ()
+        if self._standard:
+            try:
+                standard = list(ros2_messages.standard_messages(topic, t, payload))
+            except (KeyError, TypeError, ValueError, IndexError):
+                # a payload the standard view does not know (a partial or custom message):
+                # the JSON message below still records it exactly
+                standard = ()
         with self._lock:
             self._w.add_message(
                 self._channel(topic), log_time=ns, data=encode_payload(payload), publish_time=ns

@@ -213,8 +213,11 @@ def _ros_messages(path: Path, topics: set[str]) -> Iterator[tuple[str, float, ob
         ) from err
     with open(path, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        for _, channel, message, decoded in reader.iter_decoded_messages(topics=sorted(topics)):
-            yield channel.topic, message.log_time * 1e-9, decoded
+        try:
+            for _, channel, message, decoded in reader.iter_decoded_messages(topics=sorted(topics)):
+                yield channel.topic, message.log_time * 1e-9, decoded
+        except Exception as err:  # the mcap library's own errors on a damaged file
+            raise ValueError(f"{path}: not a readable ROS 2 MCAP file ({err!r})") from err
 
 
 def _twist(m) -> list[float]:
