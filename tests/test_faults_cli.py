@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 from click.testing import CliRunner
 
@@ -30,6 +29,8 @@ def files(tmp_path_factory):
         rec.write("/learner/model", 0.0, {**info, "initial_digest": "0" * 64})
         rec.write("/learner/step", 0.1, {"k": 0, "t": 0.1, "dtype": "float32"})
     (d / "model.npz").write_bytes(b"not a model")
+    (d / "demo_out").mkdir()
+    (d / "demo_out" / "summary.json").write_text("{}")
     return d
 
 
@@ -40,6 +41,7 @@ CASES = [
     (["demo", "--tau", "0"], 2),
     (["demo", "--eps", "nan"], 2),
     (["demo", "--nope"], 2),
+    (["demo", "--steps", "300", "--out", "{d}/demo_out"], 2),  # summary.json exists
     (["run", "--duration", "nan"], 2),
     (["run", "--duration", "-1"], 2),
     (["run", "--duration", "inf"], 2),
@@ -84,6 +86,7 @@ CASES = [
     (["train", "{d}/demo.npz", "-o", "{d}/missing/t.npz"], 2),
     (["train", "{d}/demo.npz", "-o", "{d}/demo.npz"], 2),  # exists
     (["train", "{d}/demo.npz", "-o", "{d}/t3.npz", "--k-max", "0"], 2),
+    (["train", "{d}/demo.npz", "-o", "{d}/t5.npz", "--json", "{d}/text.txt"], 2),  # exists
     (["train", "{d}/demo.npz", "-o", "{d}/t4.npz", "--model", "{d}/model.npz"], 1),
     (["simulate", "--episodes", "0"], 2),
     (["simulate", "--laps", "9"], 2),
@@ -96,14 +99,12 @@ CASES = [
 @pytest.mark.parametrize("args, status", CASES, ids=[" ".join(a) for a, _ in CASES])
 def test_bad_arguments_and_files_give_one_line_and_a_status(files, args, status):
     argv = [a.format(d=files) for a in args]
+    before = {p.name: p.stat().st_mtime_ns for p in files.iterdir()}
     res = CliRunner().invoke(main, argv)
     assert "Traceback" not in res.output
     assert res.exception is None or isinstance(res.exception, SystemExit), repr(res.exception)
     assert res.exit_code == status, res.output
     errors = [line for line in res.output.splitlines() if line.startswith("Error")]
     assert len(errors) == 1, res.output
-    # nothing was written where the command failed
-    assert not any(
-        p.name.startswith(("new", "n3", "n4", "t1", "t2", "t3", "t4")) for p in files.iterdir()
-    )
-    assert not any(np.char.endswith(p.name, ".partial") for p in files.iterdir())
+    # nothing was written, nothing was changed where the command failed
+    assert {p.name: p.stat().st_mtime_ns for p in files.iterdir()} == before
