@@ -38,6 +38,11 @@ SMALL = {
         "out.json",
         ["machine", "latency", "replay", "sweep", "async_dispatch", "overhead"],
     ),
+    "bench_recorder_standard.py": (
+        ["--repeats", "1", "--out", "{tmp}/out.json"],
+        "out.json",
+        ["machine", "record_one_second_s", "falcon_state"],
+    ),
     "bench_routing.py": (
         ["--configs", "4", "--k-max", "2", "--slots", "8", "--repeats", "1",
          "--out", "{tmp}/out.json"],

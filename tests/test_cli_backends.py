@@ -38,9 +38,11 @@ def test_ftdi_falcons_through_pyftdi_and_a_fake_usb_stack(tmp_path, monkeypatch)
     assert s["realtime"] is True  # real devices: wall-clock loops by default
     for unit in units:  # each got the whole image, then ran the firmware on our frames
         assert bytes(unit.uploaded) == firmware.read_bytes() and unit.running
-        assert unit.frames_in > 100
-    for name in ("user", "demonstrator"):
-        assert s["devices"][name]["frames_ok"] > 100 and s["devices"][name]["frames_bad"] == 0
+        assert unit.frames_in > 0
+    for name, unit in zip(("user", "demonstrator"), units, strict=True):
+        # every answer decoded (how many fit in 1 s depends on the machine's load)
+        dev = s["devices"][name]
+        assert 0 < dev["frames_ok"] <= unit.frames_in and dev["frames_bad"] == 0
 
 
 def test_ftdi_serial_selects_one_unit_and_sim_the_other(tmp_path, monkeypatch):
@@ -125,12 +127,16 @@ def test_can_interface_channel_and_can_log_round_trip(tmp_path):
     assert r.exit_code == 0, r.output and "compiled" in r.output
 
 
+@pytest.mark.parametrize("t0", [0.5, 1_766_650_000.0], ids=["session_clock", "wall_clock"])
 @pytest.mark.parametrize("suffix", ["log", "blf", "asc"])
-def test_can_log_round_trip_is_exact(tmp_path, suffix):
+def test_can_log_round_trip_is_exact(tmp_path, suffix, t0):
+    """Frames exactly; times to the microsecond: candump absolute, BLF absolute for
+    wall-clock times (it stores the start as a calendar date, so times before 1980, a
+    session clock, come back relative to that start, the first frame's millisecond), ASC
+    relative to the first frame."""
     from ladjax.io.can import encode
 
     rng = np.random.default_rng(1)
-    t0 = 1_766_650_000.0
     stamps = np.round(t0 + np.cumsum(rng.uniform(1e-4, 2e-2, 300)), 6)
     names = ["VelocityCommand", "HostHeartbeat", "EStop"]
     sigs = [
@@ -148,11 +154,14 @@ def test_can_log_round_trip_is_exact(tmp_path, suffix):
         (m.arbitration_id, bytes(m.data), m.dlc, m.is_extended_id) for m in frames
     ]
     got = np.array([m.timestamp for m in back])
-    if suffix == "asc":  # ASC stores times relative to the start of the log
-        got, want = got - got[0], stamps - stamps[0]
-    else:
-        want = stamps
-    np.testing.assert_array_equal(np.round(got, 6), np.round(want, 6))
+    if suffix == "blf" and t0 < 315_532_800:  # before 1980-01-01: from the start's date,
+        # which BLF keeps to the millisecond; the spacing stays exact
+        start = stamps[0] - got[0]
+        assert 0 <= got[0] < 1e-3 and start == pytest.approx(np.floor(stamps[0] * 1e3) / 1e3)
+        got = got + start
+    elif suffix == "asc":
+        got, stamps = got - got[0], stamps - stamps[0]
+    np.testing.assert_array_equal(np.round(got, 6), np.round(stamps, 6))
     with pytest.raises(FileExistsError):
         write_can_log(frames, path)
 
@@ -184,7 +193,7 @@ def test_replay_live_sends_a_can_log_with_its_timestamps(tmp_path):
         encode("VelocityCommand", {"Cmd_Linear": 0.01 * i, "Cmd_Angular": 0.0}, i % 16, float(t))
         for i, t in enumerate(stamps)
     ]
-    log = tmp_path / "cmds.blf"
+    log = tmp_path / "cmds.log"  # candump keeps absolute times (see the round trip above)
     write_can_log(frames, log)
     channel = f"test-{uuid.uuid4().hex[:8]}"
     listener = virtual_bus(channel)

@@ -72,13 +72,19 @@ def _live(recording, model_path, save_path, force, backends) -> None:
 
 
 def play_frames(frames, bus) -> int:
-    """Send ``frames`` on ``bus`` with their recorded spacing (python-can's MessageSync),
-    keeping their timestamps; returns how many were sent."""
-    import can
+    """Send ``frames`` on ``bus`` with their recorded spacing, each keeping its own
+    timestamp (python-can's MessageSync rebases them); returns how many were sent."""
+    import time
 
     n = 0
     try:
-        for msg in can.MessageSync(frames, timestamps=True):
+        if not frames:
+            return 0
+        t_log, t_start = frames[0].timestamp, time.perf_counter()
+        for msg in frames:
+            delay = (msg.timestamp - t_log) - (time.perf_counter() - t_start)
+            if delay > 0:
+                time.sleep(delay)
             bus.send(msg)
             n += 1
     finally:

@@ -1,6 +1,13 @@
 """CAN logs both ways: python-can log files (candump ``.log``, ``.asc``, ``.blf``, ...) read
 into a recording for replay and compilation, and written beside a session's MCAP (see
-:class:`~ladjax.io.rig.LoggedBus`, and :func:`write_can_log` for frames at hand)."""
+:class:`~ladjax.io.rig.LoggedBus`, and :func:`write_can_log` for frames at hand).
+
+Frames come back exactly. Timestamps come back to the microsecond. Candump ``.log`` keeps
+absolute times. BLF keeps them for wall-clock times, but it stores its start as a calendar
+date, so times before 1980 (a session clock that starts at zero) come back relative to
+that start (the first frame's time, to the millisecond). ASC times are always relative to
+the first frame.
+"""
 
 from __future__ import annotations
 
