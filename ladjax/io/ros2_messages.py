@@ -222,6 +222,22 @@ def _align(n: int, k: int) -> int:
     return (n + k - 1) // k * k
 
 
+@cache
+def _falcon_layout(frame: str) -> tuple[struct.Struct, bytes]:
+    """The packed layout of a ``FalconState`` whose frame id is ``frame``: CDR aligns each
+    field to its size, counted from after the 4-byte encapsulation header, and only the
+    frame id's length moves the padding."""
+    name = frame.encode() + b"\0"
+    n = 8 + 4 + len(name)  # stamp, frame_id length and bytes
+    pad_pos = _align(n, 8) - n
+    n = _align(n, 8) + 24
+    pad_enc = _align(n, 4) - n
+    n = _align(n, 4) + 12 + 3
+    pad_force = _align(n, 8) - n
+    fmt = f"<4siII{len(name)}s{pad_pos}x3d{pad_enc}x3iB??{pad_force}x3d"
+    return struct.Struct(fmt), name
+
+
 def falcon_state_cdr(
     t: float, position, encoders, buttons: int, homed: bool, fresh: bool, force, frame: str
 ) -> bytes:
@@ -229,29 +245,26 @@ def falcon_state_cdr(
     ``serialize(falcon_state(...), FALCON_TYPE)`` at a small fraction of its cost, which
     matters at two devices times 1 kHz on the recorder's thread (it shares the GIL with the
     control loops)."""
+    layout, name = _falcon_layout(frame)
     ns = max(round(t * 1e9), 0)
-    name = frame.encode() + b"\0"
-    n = 8 + 4 + len(name)  # stamp, frame_id length and bytes (offsets after the 4-byte header)
-    pad_pos = _align(n, 8) - n
-    n = _align(n, 8) + 24
-    pad_enc = _align(n, 4) - n
-    n = _align(n, 4) + 12 + 3
-    pad_force = _align(n, 8) - n
-    p = [float(position[0]), float(position[1]), float(position[2])]
-    e = [int(encoders[0]), int(encoders[1]), int(encoders[2])]
-    f = [float(force[0]), float(force[1]), float(force[2])]
-    return b"".join(
-        (
-            b"\x00\x01\x00\x00",
-            struct.pack("<iII", ns // 1_000_000_000, ns % 1_000_000_000, len(name)),
-            name,
-            bytes(pad_pos),
-            struct.pack("<3d", *p),
-            bytes(pad_enc),
-            struct.pack("<3iB??", *e, int(buttons), bool(homed), bool(fresh)),
-            bytes(pad_force),
-            struct.pack("<3d", *f),
-        )
+    return layout.pack(
+        b"\x00\x01\x00\x00",
+        ns // 1_000_000_000,
+        ns % 1_000_000_000,
+        len(name),
+        name,
+        float(position[0]),
+        float(position[1]),
+        float(position[2]),
+        int(encoders[0]),
+        int(encoders[1]),
+        int(encoders[2]),
+        int(buttons),
+        bool(homed),
+        bool(fresh),
+        float(force[0]),
+        float(force[1]),
+        float(force[2]),
     )
 
 
