@@ -269,7 +269,7 @@ def _requirement_name(req: str) -> str:
 
 
 # Distribution name -> the top-level module it installs, where they differ.
-_IMPORT_NAME = {"python-can": "can", "mujoco-mjx": "mujoco"}
+_IMPORT_NAME = {"python-can": "can", "mujoco-mjx": "mujoco", "mcap-ros2-support": "mcap_ros2"}
 
 
 def _third_party_imports() -> set[str]:

@@ -46,7 +46,7 @@ def _live(recording, model_path, save_path, force, backends) -> None:
         n = play_frames(frames, bus)
         click.echo(f"sent {n} frames from {recording} on {backends['can_iface']}")
         return
-    from ladjax.commands.run import _report, run_session
+    from ladjax.commands.run import run_session, session_report
     from ladjax.io.mcap_read import read_recording
 
     rec = read_recording(recording)
@@ -66,7 +66,7 @@ def _live(recording, model_path, save_path, force, backends) -> None:
         force=force,
         **backends,
     )
-    click.echo(_report(summary))
+    click.echo(session_report(summary))
     if summary.get("saved_model"):
         click.echo(f"saved the model to {summary['saved_model']}")
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 import os
 from collections.abc import Iterable
 
-from ladjax.io.importers import _can_messages_to_recording
+from ladjax.io.importers import can_messages_to_recording
 from ladjax.io.mcap_read import Recording
 
 try:  # optional: the [io] extra
@@ -71,7 +71,7 @@ def read_can_log(path: str | os.PathLike) -> Recording:
     if not frames:
         raise ValueError(f"{path}: no CAN frames in it (not a CAN log?)")
     rec = Recording(path=os.fspath(path), metadata={"imported_from": os.fspath(path)})
-    counts = _can_messages_to_recording(frames, _Collect(rec))
+    counts = can_messages_to_recording(frames, _Collect(rec))
     rec.topics.setdefault("/session", []).append((0.0, {"event": "end", "summary": counts}))
     return rec
 

@@ -24,7 +24,11 @@ except ImportError:  # pragma: no cover
     can = None
 
 
-def _can_messages_to_recording(messages: Iterable, recorder: Recorder) -> dict[str, int]:
+def can_messages_to_recording(messages: Iterable, recorder: Recorder) -> dict[str, int]:
+    """Write CAN frames (``can.Message`` s) to ``recorder``: every frame to ``/can/rx``
+    (marked accepted or not), the chair's commands and odometry decoded to
+    ``/chair/command`` and ``/chair/odometry``, at the frames' timestamps. ``recorder`` is
+    anything with :meth:`Recorder.write`. Returns the counts, discards by reason included."""
     filt = RxFilter(max_age=math.inf)
     counts = {"frames": 0, "accepted": 0}
     for msg in messages:
@@ -78,7 +82,7 @@ def import_can_log(
         try:
             reader = can.LogReader(log_path)
             try:
-                counts = _can_messages_to_recording(reader, rec)
+                counts = can_messages_to_recording(reader, rec)
             finally:
                 stop = getattr(reader, "stop", None)
                 if stop is not None:
