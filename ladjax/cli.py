@@ -30,9 +30,13 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
         "ladjax.commands.train",
         "Train a LAD model offline on recorded demonstrations; save it.",
     ),
+    "export": (
+        "ladjax.commands.export",
+        "Export a recording to a ROS 2 bag with standard message types.",
+    ),
     "run": (
         "ladjax.commands.run",
-        "Run a paired-haptic session with the LAD model (simulated devices).",
+        "Run a paired-haptic session with the LAD model (simulated or real devices).",
     ),
 }
 

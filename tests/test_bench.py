@@ -50,6 +50,11 @@ SMALL = {
         "out.json",
         ["machine", "cold_s", "warm_s", "cold_vs_warm_numbers"],
     ),
+    "bench_recorder_standard.py": (
+        ["--repeats", "1", "--out", "{tmp}/out.json"],
+        "out.json",
+        ["machine", "record_one_second_s", "falcon_state"],
+    ),
     "bench_routing.py": (
         ["--configs", "4", "--k-max", "2", "--slots", "8", "--repeats", "1",
          "--out", "{tmp}/out.json"],

@@ -8,6 +8,7 @@ import sys
 
 import click
 
+from ladjax.commands._backends import backend_errors, backend_options, rig_kwargs
 from ladjax.commands._paths import check_output, force_option, positive_finite
 
 
@@ -74,21 +75,6 @@ def session_options(f):
     for opt in reversed(
         [
             click.option(
-                "--falcon",
-                type=click.Choice(["sim"]),
-                default="sim",
-                show_default=True,
-                help="Haptic backend (real Falcons: the Python API; see the hardware tutorial).",
-            ),
-            click.option(
-                "--can",
-                "can_iface",
-                type=click.Choice(["virtual"]),
-                default="virtual",
-                show_default=True,
-                help="python-can interface of the simulated chair.",
-            ),
-            click.option(
                 "--duration",
                 type=float,
                 default=60.0,
@@ -138,9 +124,9 @@ def session_options(f):
             ),
             click.option(
                 "--realtime/--fast",
-                default=False,
-                show_default=True,
-                help="Wall-clock loops with a force-loop thread, or simulated time.",
+                default=None,
+                help="Wall-clock loops with a force-loop thread, or simulated time "
+                "[default: real-time exactly when a device or the bus is real].",
             ),
             click.option(
                 "--rt-priority",
@@ -159,7 +145,7 @@ def session_options(f):
         ]
     ):
         f = opt(f)
-    return f
+    return backend_options(f)
 
 
 _PYTHON_WORDS = {"True": True, "False": False, "None": None}
@@ -217,8 +203,6 @@ def run_session(
     mode,
     record=None,
     *,
-    falcon="sim",
-    can_iface="virtual",
     duration=60.0,
     model_path=None,
     save_path=None,
@@ -226,35 +210,42 @@ def run_session(
     capacity=None,
     adapt=None,
     overrides=(),
-    realtime=False,
+    realtime=None,
     rt_priority=None,
     limited=True,
     force=False,
     record_hint="--record",
+    **backends,
 ):
-    """Run one simulated session around the LAD step; returns its summary. Every output
+    """Run one session around the LAD step on the chosen backends (the keyword arguments of
+    :func:`~ladjax.commands._backends.backend_options`); returns its summary. Every output
     path is checked first; ``SIGTERM``/``SIGHUP`` stop the session safely (the chair
     stopped, the fault recorded, the file finished) and exit with ``128 + signal``."""
     from ladjax.io.realtime import StopSignal
+    from ladjax.io.rig import RigConfig, run_rig_session
     from ladjax.io.runner import RunnerConfig
-    from ladjax.io.session import SimSessionConfig, run_sim_session
 
-    if rt_priority is not None and not realtime:
-        raise click.UsageError("--rt-priority needs --realtime")
     check_output(save_path, force, "--save-model")
     check_output(record, force, record_hint)
     model, state = build_model(model_path, k_max, capacity, adapt, overrides)
-    cfg = SimSessionConfig(
-        duration=duration,
-        mode=mode,
-        limited=limited,
-        realtime=realtime,
-        record=record,
-        overwrite=force,
-        runner=RunnerConfig(mode=mode, rt_priority=rt_priority),
-    )
+    check_output(backends.get("can_log"), force, "--can-log")
     try:
-        summary, runner, _ = run_sim_session(cfg, step=model, state=state)
+        with backend_errors():
+            cfg = RigConfig(
+                duration=duration,
+                mode=mode,
+                limited=limited,
+                realtime=realtime,
+                record=record,
+                overwrite=force,
+                runner=RunnerConfig(mode=mode, rt_priority=rt_priority),
+                **rig_kwargs(backends),
+            )
+            if rt_priority is not None and not (
+                realtime or (realtime is None and cfg.is_hardware())
+            ):
+                raise click.UsageError("--rt-priority needs --realtime")
+            summary, runner = run_rig_session(cfg, step=model, state=state)
     except StopSignal as stop:
         done = f"; the recording is in {record}" if record else ""
         click.echo(f"stopped by {stop.name}: the chair was stopped{done}", err=True)
@@ -266,6 +257,8 @@ def run_session(
         summary["saved_model"] = save_path
     if model_path:
         summary["loaded_model"] = model_path
+    if cfg.can_log:
+        summary["can_log"] = cfg.can_log
     return summary
 
 
@@ -288,8 +281,9 @@ def run_session(
 )
 @click.option("--json", "as_json", is_flag=True, help="Print the full summary as JSON.")
 def command(mode, record, as_json, **options):
-    """Run a paired-haptic session on simulated Falcons and a chair on a virtual CAN bus,
-    with the LAD model learning (demonstrate) or assisting (assist)."""
+    """Run a paired-haptic session with the LAD model learning (demonstrate) or assisting
+    (assist): simulated Falcons and a simulated chair on a virtual CAN bus by default, real
+    Falcons (--falcon ftdi) and a real chair (--can socketcan:can0, ...) when asked."""
     if mode == "assist" and options["model_path"] is None:
         click.echo(
             "note: assisting with an untrained model (no --model): it will not take over",
