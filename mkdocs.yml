@@ -47,6 +47,7 @@ nav:
       - The simulator: tutorials/simulator.md
       - Training on your own recordings: tutorials/own-recordings.md
       - Running live on hardware: tutorials/hardware.md
+      - Running on a real chair: real-chair.md
   - Reproducing the paper: reproducing.md
   - Studies: study.md
   - The batched reproduction: results/reproduce.md

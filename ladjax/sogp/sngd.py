@@ -268,11 +268,12 @@ def sngd(
 class SNGD:
     """Static settings of the natural-gradient ascent (hashable), and the averaging.
 
+    ``learning_rate``, ``opt_interval``, ``fisher_reg``, ``clip``, ``lower``, ``upper``,
+    ``warmup``, ``stop_tol``, ``stop_patience`` and ``mask`` are the settings of
+    :func:`sngd` (``clip``, ``lower`` and ``upper`` in log units of the hyper-parameters,
+    ``opt_interval`` and ``warmup`` in samples).
+
     Attributes:
-        learning_rate, opt_interval, fisher_reg, clip, lower, upper, warmup, stop_tol,
-            stop_patience, mask: the settings of :func:`sngd` (``clip``, ``lower`` and
-            ``upper`` in log units of the hyper-parameters, ``opt_interval`` and ``warmup``
-            in samples).
         averaging: ``"polyak"`` (the mean of the iterates after each step, ``theta_1 ..
             theta_n``: the initial ``theta_0`` is not among them, so one step moves the
             model's values all the way), ``"none"`` (the model uses the
