@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ladjax._platform import cpu_model
-from ladjax.data import feature_names
+from ladjax.data import feature_names, jsonable
 from ladjax.experiments.closed_loop import CONDITIONS
 from ladjax.experiments.summary_stats import curve, quiet, stats
 from ladjax.policy import rmse
@@ -422,20 +422,8 @@ def format_table(summary: dict) -> str:
 
 
 def to_jsonable(obj):
-    """numpy scalars/arrays and non-finite floats made JSON-safe (NaN -> null)."""
-    if isinstance(obj, dict):
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [to_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return to_jsonable(obj.tolist())
-    if isinstance(obj, (np.bool_, bool)):
-        return bool(obj)
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        return float(obj) if math.isfinite(obj) else None
-    return obj
+    """numpy scalars/arrays made plain Python and non-finite floats ``None`` (strict JSON)."""
+    return jsonable.to_jsonable(obj, nonfinite="null")
 
 
 def _lengthscales(log_ls, usage, active) -> dict[str, np.ndarray]:

@@ -36,8 +36,7 @@ import threading
 from collections.abc import Callable, Mapping
 from typing import Any
 
-import numpy as np
-
+from ladjax.data.jsonable import json_default
 from ladjax.io import ros2_messages
 from ladjax.io.realtime import set_realtime_priority
 
@@ -60,19 +59,9 @@ FORMAT_VERSION = 2
 Both read the same: the JSON topics did not change."""
 
 
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, np.generic):
-        return x.item()
-    if hasattr(x, "__array__"):
-        return np.asarray(x).tolist()
-    raise TypeError(f"not JSON serialisable: {type(x).__name__}")
-
-
 def encode_payload(payload: Mapping[str, Any]) -> bytes:
     """JSON bytes of a message (numpy and JAX arrays become lists; floats round-trip exactly)."""
-    return json.dumps(payload, default=_jsonable, separators=(",", ":")).encode()
+    return json.dumps(payload, default=json_default, separators=(",", ":")).encode()
 
 
 class Recorder:
@@ -149,7 +138,7 @@ class Recorder:
             **dict(metadata or {}),
         }
         self._w.add_metadata(
-            "ladjax", {k: json.dumps(v, default=_jsonable) for k, v in meta.items()}
+            "ladjax", {k: json.dumps(v, default=json_default) for k, v in meta.items()}
         )
         self._queue: queue.SimpleQueue | None = None
         self._thread: threading.Thread | None = None
