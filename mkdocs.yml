@@ -47,8 +47,11 @@ nav:
       - The simulator: tutorials/simulator.md
       - Training on your own recordings: tutorials/own-recordings.md
       - Running live on hardware: tutorials/hardware.md
+      - Running on a real chair: real-chair.md
   - Reproducing the paper: reproducing.md
   - Beyond the paper: beyond.md
+  - Studies: study.md
+  - The batched reproduction: results/reproduce.md
   - How it works:
       - Overview: how-it-works/index.md
       - Kernels over windows: how-it-works/kernels.md

@@ -22,6 +22,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
         "ladjax.commands.experiment",
         "Beyond the paper: latent h, blended control, cross-course generalisation.",
     ),
+    "study": ("ladjax.commands.study", "The §5 experiment over a grid or sample of settings."),
     "demo": ("ladjax.commands.demo", "Online learning on a synthetic stream (the first job)."),
     "simulate": ("ladjax.commands.simulate", "Simulated wheelchair demonstrations (MJX)."),
     "record": ("ladjax.commands.record", "Record a demonstration (or import a log) to MCAP."),
@@ -33,9 +34,13 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
         "ladjax.commands.train",
         "Train a LAD model offline on recorded demonstrations; save it.",
     ),
+    "export": (
+        "ladjax.commands.export",
+        "Export a recording to a ROS 2 bag with standard message types.",
+    ),
     "run": (
         "ladjax.commands.run",
-        "Run a paired-haptic session with the LAD model (simulated devices).",
+        "Run a paired-haptic session with the LAD model (simulated or real devices).",
     ),
 }
 

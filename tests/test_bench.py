@@ -18,6 +18,11 @@ BENCH = Path(__file__).resolve().parent.parent / "bench"
 
 # script -> (tiny arguments, the JSON file it writes under {tmp}, keys that JSON must hold)
 SMALL = {
+    "bench_live.py": (
+        ["--rounds", "1", "--calls", "20", "--fill-500", "505", "--out", "{tmp}/out.json"],
+        "out.json",
+        ["machine", "rounds", "summary"],
+    ),
     "bench_mixture.py": (
         ["--quick", "--steps", "40", "--repeats", "1", "--out", "{tmp}/out.json"],
         "out.json",
@@ -37,6 +42,18 @@ SMALL = {
         ],
         "out.json",
         ["machine", "latency", "replay", "sweep", "async_dispatch", "overhead"],
+    ),
+    "bench_reproduce.py": (
+        ["reproduce", "--out", "{tmp}/out.json", "--", "--quick", "--demos", "2",
+         "--permutations", "2", "--laps", "2", "--seconds", "30", "--k-max", "3",
+         "--capacity", "8", "--no-adapt"],
+        "out.json",
+        ["machine", "cold_s", "warm_s", "cold_vs_warm_numbers"],
+    ),
+    "bench_recorder_standard.py": (
+        ["--repeats", "1", "--out", "{tmp}/out.json"],
+        "out.json",
+        ["machine", "record_one_second_s", "falcon_state"],
     ),
     "bench_routing.py": (
         ["--configs", "4", "--k-max", "2", "--slots", "8", "--repeats", "1",

@@ -16,6 +16,7 @@ EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 # script -> extra arguments that keep the run short (the script's own defaults otherwise)
 SMALL = {
     "blended_policy.py": ["--demos", "1", "--laps", "2", "--k-max", "4"],
+    "ros2_export_import.py": ["--out", "{tmp}/ros2", "--duration", "4"],
     "confidence_gate_closed_loop.py": [
         "--gates",
         "none",
@@ -53,7 +54,9 @@ SMALL = {
     "reproduce_quick.py": ["--out", "{tmp}/reproduce"],
     "simulate_fig3a.py": ["--episodes", "2", "--seconds", "10", "--out", "{tmp}/sim"],
     "sogp_classifier.py": [],
+    "study_w_h_w_gen.py": ["--tiny", "--out", "{tmp}/study"],
     "sogp_mackey_glass.py": [],
+    "sogp_one_sample_at_a_time.py": ["--steps", "120"],
     "train_from_recordings.py": ["--out", "{tmp}/train"],
 }
 

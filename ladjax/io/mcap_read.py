@@ -165,6 +165,7 @@ def read_recording(path: str | os.PathLike) -> Recording:
     if len(data) < 8 or not data.startswith(b"\x89MCAP"):
         raise ValueError(f"{path}: not an MCAP file")
     channels: dict[int, str] = {}
+    other: set[int] = set()  # channels of the standard view: read by ROS 2 tools, not here
     messages: list = []
     stats = None
     saw_footer = False
@@ -178,6 +179,8 @@ def read_recording(path: str | os.PathLike) -> Recording:
         nonlocal stats
         if isinstance(r, Channel):
             channels[r.id] = r.topic
+            if r.message_encoding != "json":  # the standard (ROS 2, cdr) view
+                other.add(r.id)
         elif isinstance(r, Message):
             messages.append(r)
         elif isinstance(r, Metadata) and r.name == "ladjax":
@@ -229,7 +232,8 @@ def read_recording(path: str | os.PathLike) -> Recording:
             if after_damage:
                 try:
                     index = MessageIndex.read(ReadDataStream(io.BytesIO(body)))
-                    rec.lost["messages"] += len(index.records)
+                    if index.channel_id not in other:  # the standard view is not counted
+                        rec.lost["messages"] += len(index.records)
                 except Exception:
                     pass
         else:
@@ -252,6 +256,8 @@ def read_recording(path: str | os.PathLike) -> Recording:
         if topic is None:
             rec.lost["unknown_channel"] += 1
             continue
+        if m.channel_id in other:
+            continue
         try:
             payload = json.loads(m.data)
         except (UnicodeDecodeError, json.JSONDecodeError):
@@ -261,7 +267,10 @@ def read_recording(path: str | os.PathLike) -> Recording:
         rec.topics.setdefault(topic, []).append((m.log_time * 1e-9, payload))
     if stats is not None and rec.lost["chunks"]:
         # the summary's statistics count every message written, the lost ones included
-        unread = stats.message_count - read - rec.lost["undecodable"]
+        written = stats.message_count - sum(
+            n for c, n in stats.channel_message_counts.items() if c in other
+        )  # (the standard view's messages are not counted)
+        unread = written - read - rec.lost["undecodable"]
         rec.lost["messages"] = max(rec.lost["messages"], unread - rec.lost["unknown_channel"])
     return rec
 
