@@ -26,7 +26,8 @@ def test_arrays_round_trip_exactly(a):
     back = json.loads(text)
     np.testing.assert_array_equal(np.asarray(back["a"], a.dtype), a)
     np.testing.assert_array_equal(np.asarray(back["j"], a.dtype), np.asarray(jnp.asarray(a)))
-    assert json.loads(jsonable.dumps(a.tolist())) == a.tolist()
+    # NaN != NaN: compare as arrays, where equal NaNs count as equal
+    np.testing.assert_array_equal(np.asarray(json.loads(jsonable.dumps(a.tolist())), a.dtype), a)
 
 
 def test_scalars_sets_and_errors():

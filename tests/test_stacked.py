@@ -134,8 +134,9 @@ def test_leaves_and_rows_are_aligned():
 
 def _stream(cfg, n, seed=0):
     r = np.random.default_rng(seed)
+    # laser ranges are distances: non-negative, or the model holds them as invalid
     obs = [
-        Observation(UserState(f[0:2], f[2:4]), EnvironmentState(f[4:]))
+        Observation(UserState(f[0:2], f[2:4]), EnvironmentState(np.abs(f[4:])))
         for f in r.normal(size=(n, cfg.dim)).astype(np.float32)
     ]
     helps, actions = r.random(n) < 0.5, r.normal(size=(n, 2)).astype(np.float32)

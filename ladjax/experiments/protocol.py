@@ -40,7 +40,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from ladjax.data import Demonstration
 from ladjax.policy import LADConfig, LADParams, LADState, auc, count_experts, init, replay, rmse
 from ladjax.policy import metrics as _metrics
-from ladjax.policy.model import step
+from ladjax.policy.model import StepOptions, step
 from ladjax.policy.replay import scan_demos
 
 PERM_AXES = ("auto", "vmap", "map")
@@ -187,7 +187,8 @@ def _one_run(config: LADConfig, axes, want_held, want_first, params, order, demo
     def fn(learn):
         def go(s, obs, label):
             bound = (_bound(s.when.active, axes), _bound(s.how.active, axes))
-            return step(config, s, obs, label if learn else None, route_bound=bound)
+            opts = StepOptions(route_bound=bound)
+            return step(config, s, obs, label if learn else None, options=opts)
 
         return go
 

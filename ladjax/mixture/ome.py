@@ -528,11 +528,12 @@ def update(
     # dependency on ``s`` also lets XLA update the experts in place: every read of the old
     # expert is then ordered before the write, so no copy of the mixture is needed.)
     commit = commit & jnp.isfinite(s)
-    # Nor is an expert committed whose own update came out non-finite (its posterior or, for
-    # OIESGP, its hyper-parameters): the sample is skipped, which ``n_seen`` minus the
-    # experts' summed ``usage`` counts.
+    # Nor is an expert committed whose own posterior came out non-finite: the sample is
+    # skipped, which ``n_seen`` minus the experts' summed ``usage`` counts. (OIESGP's
+    # hyper-parameters are bounded by SNGD's box; testing them here too made XLA copy the
+    # whole packed expert buffer every step.)
     gp_new = expert.gp(new)
-    for leaf in (gp_new.mean, gp_new.cov, *jax.tree_util.tree_leaves(gp_new.params)):
+    for leaf in (gp_new.mean, gp_new.cov):
         commit = commit & jnp.all(jnp.isfinite(leaf))
     experts = _put(state.experts, k, new, commit)
     route_basis = state.route_basis

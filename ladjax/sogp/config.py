@@ -40,11 +40,11 @@ class SOGPConfig:
         deletion: ``"kl"`` scores ``|alpha_i|^2 / (Q_ii + C_ii)`` (Csato & Opper's KL
             criterion), ``"alpha"`` scores ``|alpha_i|^2 / Q_ii``.
         refactor_every: also re-derive the inverse square root ``W`` from a fresh Cholesky
-            factorisation of ``K_B`` every this many deletions (0, the default: never). The
-            update already re-orthonormalises one row of ``W`` a step in O(m^2), which keeps
-            the round-off of the Householder deletions bounded; a periodic re-factorisation
-            costs O(m^3) on one step in many (a latency spike at large capacities) and
-            leaves predictions unchanged up to round-off.
+            factorisation of ``K_B`` every this many deletions (0: never). The update
+            already re-orthonormalises one row of ``W`` a step in O(m^2), which keeps the
+            round-off of the Householder deletions bounded; a periodic re-factorisation
+            costs O(m^3) on one step in many (a latency spike at large capacities: pass 0
+            for a live loop) and leaves predictions unchanged up to round-off.
     """
 
     capacity: int
@@ -54,7 +54,7 @@ class SOGPConfig:
     likelihood: Likelihood = "gaussian"
     kernel: KernelName | Kernel = "recursive_ard"
     deletion: DeletionScore = "kl"
-    refactor_every: int = 0
+    refactor_every: int = 64
 
     def __post_init__(self):
         for name in ("capacity", "tau", "dim", "n_outputs"):
