@@ -3,10 +3,38 @@ where it does not."""
 
 from __future__ import annotations
 
+import contextlib
+import threading
 from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
+
+_MODE = threading.local()
+
+
+@contextlib.contextmanager
+def as_selects():
+    """Trace the :func:`cond_or_keep` calls inside as selects: ``fn`` runs on every call
+    and its result is kept where the predicate holds.
+
+    For programs whose predicates are batched anyway (``vmap`` over runs with counters of
+    their own, as the §5 protocol's permutations): a batched branch runs ``fn`` for the
+    whole batch whenever one element needs it, and as a loop it also brings its predicate
+    back to the host, every step, on a GPU. As selects the step has no control flow left,
+    so XLA can launch it as one command buffer. It acts at trace time only: a ``jax.jit``
+    traced inside must have it in its cache key (a static argument).
+    """
+    before = getattr(_MODE, "selects", False)
+    _MODE.selects = True
+    try:
+        yield
+    finally:
+        _MODE.selects = before
+
+
+def _select(pred, new, old):
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(pred, a, b), new, old)
 
 
 def cond_or_keep(pred, fn: Callable, operand):
@@ -24,10 +52,15 @@ def cond_or_keep(pred, fn: Callable, operand):
     predicates that stay unbatched (shared schedules, shared labels).
 
     ``fn`` must return an operand of the same structure, shapes and dtypes. Not
-    reverse-mode differentiable (no update of a learner is).
+    reverse-mode differentiable (no update of a learner is). Inside :func:`as_selects` it
+    is a select instead.
     """
     aux_shape = jax.eval_shape(fn, operand)[1]
     aux0 = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), aux_shape)
+    if getattr(_MODE, "selects", False):
+        pred = jnp.asarray(pred, bool)
+        new, aux = fn(operand)
+        return _select(pred, new, operand), _select(pred, aux, aux0)
 
     def body(carry):
         _, o, _ = carry

@@ -12,13 +12,21 @@ the configuration axis is sharded over the devices like :func:`ladjax.policy.swe
 
 - ``"vmap"``: every permutation of every configuration in parallel. The models' step
   counters then differ between lanes (each order has its own demonstration lengths and
-  labels), so the experts' hyper-parameter schedule (an SNGD step and rebuild every 10
-  samples) becomes a batched predicate: a rebuild runs for the whole batch whenever one lane
-  needs it. Best when there are few configurations (``ladjax reproduce`` on a GPU, where a
-  step costs about the same for one lane as for thirty).
+  labels), so every branch of the step (a padded step, a rebuild of an expert's
+  hyper-parameters every 10 samples, a deletion, the How-to-Help update) has a batched
+  predicate and would run for the whole batch whenever one lane needs it. The program
+  therefore computes them as selects (:func:`ladjax._branch.as_selects`): the step has no
+  control flow left, which on a GPU means no predicate travels back to the host and XLA can
+  launch a step as one command buffer. Best when there are few configurations (``ladjax
+  reproduce`` on a GPU, where a step costs about the same for one lane as for thirty).
 - ``"map"``: the permutations one after another inside the same program, the
   configurations in parallel sharing each permutation's counters (so the schedule stays a
   real branch, as in a sweep). Best with many configurations, and on a CPU.
+
+Each run is one scan over its training demonstrations (the model after the first one kept
+on the way) and one test-mode pass in which the test demonstration and, for the confidence
+gate, the held-out demonstrations run side by side, since only the input window changes
+when nothing is learned.
 
 ``"auto"`` takes ``"vmap"`` on an accelerator for at most 128 configurations a device and
 ``"map"`` otherwise. :func:`run_permutation` is the same protocol for one order, step by
@@ -37,11 +45,12 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from ladjax._branch import as_selects, cond_or_keep
 from ladjax.data import Demonstration
+from ladjax.data.window import window_init
 from ladjax.policy import LADConfig, LADParams, LADState, auc, count_experts, init, replay, rmse
 from ladjax.policy import metrics as _metrics
 from ladjax.policy.model import StepOptions, step
-from ladjax.policy.replay import scan_demos
 
 PERM_AXES = ("auto", "vmap", "map")
 
@@ -180,31 +189,70 @@ def _bound(active, axes: tuple[str, ...]):
     return jax.lax.pmax(jnp.max(jnp.where(active, slots, 0)), axes)
 
 
-def _one_run(config: LADConfig, axes, want_held, want_first, params, order, demos):
+def _where(pred, new, old):
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(pred, a, b), new, old)
+
+
+def _train(config: LADConfig, state: LADState, demos: Demonstration, bounded, axes):
+    """Learn ``(M, T)`` demonstrations in order (prequential). Returns ``(final, first,
+    outputs)``: ``first`` the model after the first demonstration (``(M, T)`` outputs)."""
+
+    def one_step(s, t):
+        obs, label, m = t
+
+        def go(s):
+            bound = (_bound(s.when.active, axes), _bound(s.how.active, axes)) if bounded else None
+            return step(config, s, obs, label, options=StepOptions(route_bound=bound))
+
+        return cond_or_keep(m, go, s)
+
+    def one_demo(carry, xs):
+        s, first = carry
+        d, k = xs
+        s = s._replace(window=window_init(config.tau, config.dim, s.window.buffer.dtype))
+        s, out = jax.lax.scan(one_step, s, (d.observation, d.label, d.mask))
+        # k is the scan's own (unbatched) index: one select of the state per demonstration
+        return (s, _where(k == 0, s, first)), out
+
+    n = demos.mask.shape[0]
+    (state, first), outs = jax.lax.scan(one_demo, (state, state), (demos, jnp.arange(n)))
+    return state, first, outs
+
+
+def _predict(config: LADConfig, state: LADState, demos: Demonstration, bounded, axes):
+    """Test-mode outputs (leading ``(M, T)``, zeros on padded steps) of one model on ``(M,
+    T)`` demonstrations, each from an empty window. Nothing but the window changes, so the
+    demonstrations run side by side (``vmap``) with the model shared, not copied."""
+    bound = (_bound(state.when.active, axes), _bound(state.how.active, axes)) if bounded else None
+    opts = StepOptions(route_bound=bound)
+    dtype = state.window.buffer.dtype
+
+    def one_demo(d):
+        def one_step(w, t):
+            obs, m = t
+            # a fresh copy of the model's pytree: a Stacked caches its unpacked view on
+            # itself, which must not outlive this trace
+            s = jax.tree_util.tree_map(lambda a: a, state)._replace(window=w)
+            new, out = step(config, s, obs, None, options=opts)
+            zeros = jax.tree_util.tree_map(jnp.zeros_like, out)
+            return _where(m, new.window, w), _where(m, out, zeros)
+
+        w0 = window_init(config.tau, config.dim, dtype)
+        return jax.lax.scan(one_step, w0, (d.observation, d.mask))[1]
+
+    return jax.vmap(one_demo)(demos)
+
+
+def _one_run(config: LADConfig, axes, bounded, want_held, want_first, params, order, demos):
     """One configuration, one order (``vmap`` over both gives :func:`run_protocol`)."""
     d = jax.tree_util.tree_map(lambda x: jnp.take(x, order, axis=0), demos)
-
-    def fn(learn):
-        def go(s, obs, label):
-            bound = (_bound(s.when.active, axes), _bound(s.how.active, axes))
-            opts = StepOptions(route_bound=bound)
-            return step(config, s, obs, label if learn else None, options=opts)
-
-        return go
-
-    def scan(state, demo, learn):
-        return scan_demos(fn(learn), state, demo, learn, config.tau, config.dim)
 
     def part(lo, hi):
         return jax.tree_util.tree_map(lambda x: x[lo:hi], d)
 
     n = order.shape[0]
-    state = init(config, params)
-    state, out0 = scan(state, part(0, 1), True)
-    first = state
-    state, out1 = scan(state, part(1, n - 1), True)
-    outs = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), out0, out1)
-    _, tout = scan(state, part(n - 1, n), False)
+    state, first, outs = _train(config, init(config, params), part(0, n - 1), bounded, axes)
+    tout = _predict(config, state, part(n - 1, n), bounded, axes)
     outs = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), outs, tout)
 
     mask = d.mask
@@ -239,8 +287,7 @@ def _one_run(config: LADConfig, axes, want_held, want_first, params, order, demo
         "test_action_var": tout.action_var[0],
     }
     if want_held:
-        _, held = scan(first, part(1, n), False)
-        result["held_action_var"] = held.action_var
+        result["held_action_var"] = _predict(config, first, part(1, n), bounded, axes).action_var
     return result, (first if want_first else None)
 
 
@@ -248,12 +295,17 @@ def _one_run(config: LADConfig, axes, want_held, want_first, params, order, demo
 def _protocol(config, params, orders, demos, perm_axis, want_held, want_first):
     """``(C,)`` params x ``(P, N)`` orders -> results with leading ``(C, P)``."""
     if perm_axis == "vmap":
-        one = functools.partial(_one_run, config, ("perm", "config"), want_held, want_first)
+        # Every predicate is batched here (each order has its own counters and masks), so
+        # branches would run for the whole batch anyway: as selects the step has no
+        # control flow left (and on a GPU no predicate comes back to the host). Routing
+        # reads every expert, without the bound's branch.
+        one = functools.partial(_one_run, config, ("perm", "config"), False, want_held, want_first)
         over_p = jax.vmap(one, in_axes=(None, 0, None), axis_name="perm")
         over_c = jax.vmap(over_p, in_axes=(0, None, None), axis_name="config")
-        res, first = over_c(params, orders, demos)
+        with as_selects():
+            res, first = over_c(params, orders, demos)
     else:
-        one = functools.partial(_one_run, config, ("config",), want_held, want_first)
+        one = functools.partial(_one_run, config, ("config",), True, want_held, want_first)
         over_c = jax.vmap(one, in_axes=(0, None, None), axis_name="config")
         res, first = jax.lax.map(lambda o: over_c(params, o, demos), orders)
         # (P, C, ...) -> (C, P, ...) (vmap gives every output the C axis)
