@@ -61,7 +61,6 @@ if "--sync-dispatch" in sys.argv:  # before the first computation creates the CP
 from ladjax import data, policy
 from ladjax._compat import compiler_options as ladjax_compiler_options
 from ladjax.data import EnvironmentState, Label, Observation, UserState
-from ladjax.mixture.ome import _adapt
 from ladjax.policy.experts import mixtures
 
 
@@ -78,16 +77,16 @@ def _fill(cfg, mix, params, w_gen, centres, targets_fn, seed):
     xs = centres[:, None, None, :] + 0.3 * r.normal(size=(k, n, cfg.tau, cfg.dim))
     xs = jnp.asarray(xs, jnp.float32)
     ys = jnp.asarray(targets_fn(r, (k, n)), jnp.float32)
-    expert = _adapt(mix.expert)
+    learner = mix.expert  # the public learner (an OIESGP or a SparseOnlineGP)
 
     def one(x, y):
         def body(s, xy):
-            return expert.update(s, xy[0], xy[1], None)[0], None
+            return learner.update(s, xy[0], xy[1])[0], None
 
-        return jax.lax.scan(body, expert.init(params), (x, y))[0]
+        return jax.lax.scan(body, learner.init(params), (x, y))[0]
 
     experts = jax.jit(jax.vmap(one))(xs, ys)
-    size = np.asarray(expert.gp(experts).size)
+    size = np.asarray((experts.gp if hasattr(experts, "gp") else experts).size)
     state = mix.init(params, w_gen=w_gen)
     state = state._replace(
         experts=experts,

@@ -32,6 +32,9 @@ VARIANTS = {
     "cmdbuf": "--xla_gpu_autotune_level=0 --xla_gpu_enable_command_buffer="
     "FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL",
     "nocmdbuf": "--xla_gpu_autotune_level=0 --xla_gpu_enable_command_buffer=",
+    # LLVM code generation split over threads
+    "par": "--xla_gpu_autotune_level=0 --xla_gpu_enable_llvm_module_compilation_parallelism=true"
+    " --xla_gpu_force_compilation_parallelism=16",
 }
 
 
@@ -56,13 +59,22 @@ def _child(args) -> dict:
         demos, _ = record_demonstrations(env, args.n_demos, horizon_steps(env, None), 0)
     demos = jax.tree_util.tree_map(lambda x: x[: args.n_demos], demos)
     orders = np.stack(permutation_orders(args.n_demos, args.n_permutations, 0))
-    out = {"n_demos": args.n_demos, "n_permutations": args.n_permutations, "T": demos.n_steps}
+    out = {
+        "configs": args.configs,
+        "n_demos": args.n_demos,
+        "n_permutations": args.n_permutations,
+        "T": demos.n_steps,
+    }
     models = {"mixture": default_model(k_max=args.k_max)}
     if not args.no_single:
         models["single"] = models["mixture"].replace(k_max=1)
     for name, cfg in models.items():
-        params = stack_params([cfg], jnp.float32)
-        kw = dict(perm_axis=args.perm_axis, held_out=name == "mixture", keep_first=name == "mixture")
+        # configurations that differ in traced values only (W_h spread over a range)
+        w_h = np.linspace(0.4, 0.6, args.configs) if args.configs > 1 else [cfg.w_h]
+        params = stack_params([cfg.replace(w_h=float(w)) for w in w_h], jnp.float32)
+        kw = dict(
+            perm_axis=args.perm_axis, held_out=name == "mixture", keep_first=name == "mixture"
+        )
         t0 = time.perf_counter()
         runs = run_protocol(cfg, params, demos, orders, **kw)
         first = time.perf_counter() - t0
@@ -89,6 +101,7 @@ def main() -> None:
     ap.add_argument("--n-demos", type=int, default=10)
     ap.add_argument("--n-permutations", type=int, default=15)
     ap.add_argument("--k-max", type=int, default=50)
+    ap.add_argument("--configs", type=int, default=1, help="configurations at once")
     ap.add_argument("--no-single", action="store_true")
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--out", default=None)
@@ -110,8 +123,12 @@ def main() -> None:
         results[v]["process_s"] = time.perf_counter() - t0
         results[v]["xla_flags"] = VARIANTS[v]
         print(v, json.dumps(results[v])[:600], flush=True)
-    payload = {"what": "run_protocol on the reproduction's demonstrations", "settings": vars(args),
-               "machine": machine_info(), "variants": results}
+    payload = {
+        "what": "run_protocol on the reproduction's demonstrations",
+        "settings": vars(args),
+        "machine": machine_info(),
+        "variants": results,
+    }
     if args.out:
         write_json(args.out, payload)
 

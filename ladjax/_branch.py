@@ -55,12 +55,13 @@ def cond_or_keep(pred, fn: Callable, operand):
     reverse-mode differentiable (no update of a learner is). Inside :func:`as_selects` it
     is a select instead.
     """
-    aux_shape = jax.eval_shape(fn, operand)[1]
-    aux0 = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), aux_shape)
     if getattr(_MODE, "selects", False):
         pred = jnp.asarray(pred, bool)
         new, aux = fn(operand)
-        return _select(pred, new, operand), _select(pred, aux, aux0)
+        zeros = jax.tree_util.tree_map(jnp.zeros_like, aux)
+        return _select(pred, new, operand), _select(pred, aux, zeros)
+    aux_shape = jax.eval_shape(fn, operand)[1]
+    aux0 = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), aux_shape)
 
     def body(carry):
         _, o, _ = carry

@@ -259,7 +259,7 @@ def command(
                 "matplotlib not installed: no figures (pip install 'ladjax[plot]')", err=True
             )
     if best:
-        files += save_best_models(cfg, values, res.rows, best, out, chunk=chunk)
+        files += save_best_models(cfg, values, res.rows, best, out, chunk=res.timing["chunk"])
     t = res.timing
     click.echo(
         f"\nladjax study — {len(values)} configurations of {cfg.n_demos} demonstrations, "

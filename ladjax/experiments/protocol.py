@@ -193,7 +193,14 @@ def _where(pred, new, old):
     return jax.tree_util.tree_map(lambda a, b: jnp.where(pred, a, b), new, old)
 
 
-def _train(config: LADConfig, state: LADState, demos: Demonstration, bounded, axes):
+def _like(lane, tree):
+    """``tree`` batched like ``lane`` (a zero that every ``vmap`` axis batches). A scan
+    whose initial carry is batched only in part re-traces its body under ``vmap`` until
+    the carry's batching settles; batched from the start, it is traced once."""
+    return jax.tree_util.tree_map(lambda x: jnp.where(lane == 0, x, x), tree)
+
+
+def _train(config: LADConfig, state: LADState, demos: Demonstration, bounded, axes, lane):
     """Learn ``(M, T)`` demonstrations in order (prequential). Returns ``(final, first,
     outputs)``: ``first`` the model after the first demonstration (``(M, T)`` outputs)."""
 
@@ -209,17 +216,19 @@ def _train(config: LADConfig, state: LADState, demos: Demonstration, bounded, ax
     def one_demo(carry, xs):
         s, first = carry
         d, k = xs
-        s = s._replace(window=window_init(config.tau, config.dim, s.window.buffer.dtype))
+        w0 = window_init(config.tau, config.dim, s.window.buffer.dtype)
+        s = s._replace(window=_like(lane, w0))
         s, out = jax.lax.scan(one_step, s, (d.observation, d.label, d.mask))
         # k is the scan's own (unbatched) index: one select of the state per demonstration
         return (s, _where(k == 0, s, first)), out
 
     n = demos.mask.shape[0]
+    state = _like(lane, state)
     (state, first), outs = jax.lax.scan(one_demo, (state, state), (demos, jnp.arange(n)))
     return state, first, outs
 
 
-def _predict(config: LADConfig, state: LADState, demos: Demonstration, bounded, axes):
+def _predict(config: LADConfig, state: LADState, demos: Demonstration, bounded, axes, lane):
     """Test-mode outputs (leading ``(M, T)``, zeros on padded steps) of one model on ``(M,
     T)`` demonstrations, each from an empty window. Nothing but the window changes, so the
     demonstrations run side by side (``vmap``) with the model shared, not copied."""
@@ -237,7 +246,7 @@ def _predict(config: LADConfig, state: LADState, demos: Demonstration, bounded, 
             zeros = jax.tree_util.tree_map(jnp.zeros_like, out)
             return _where(m, new.window, w), _where(m, out, zeros)
 
-        w0 = window_init(config.tau, config.dim, dtype)
+        w0 = _like(lane, window_init(config.tau, config.dim, dtype))
         return jax.lax.scan(one_step, w0, (d.observation, d.mask))[1]
 
     return jax.vmap(one_demo)(demos)
@@ -251,8 +260,9 @@ def _one_run(config: LADConfig, axes, bounded, want_held, want_first, params, or
         return jax.tree_util.tree_map(lambda x: x[lo:hi], d)
 
     n = order.shape[0]
-    state, first, outs = _train(config, init(config, params), part(0, n - 1), bounded, axes)
-    tout = _predict(config, state, part(n - 1, n), bounded, axes)
+    lane = order[0] * 0 + (params.w_h * 0).astype(order.dtype)  # batched on every axis
+    state, first, outs = _train(config, init(config, params), part(0, n - 1), bounded, axes, lane)
+    tout = _predict(config, state, part(n - 1, n), bounded, axes, lane)
     outs = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), outs, tout)
 
     mask = d.mask
@@ -287,7 +297,8 @@ def _one_run(config: LADConfig, axes, bounded, want_held, want_first, params, or
         "test_action_var": tout.action_var[0],
     }
     if want_held:
-        result["held_action_var"] = _predict(config, first, part(1, n), bounded, axes).action_var
+        held = _predict(config, first, part(1, n), bounded, axes, lane)
+        result["held_action_var"] = held.action_var
     return result, (first if want_first else None)
 
 
@@ -298,12 +309,14 @@ def _protocol(config, params, orders, demos, perm_axis, want_held, want_first):
         # Every predicate is batched here (each order has its own counters and masks), so
         # branches would run for the whole batch anyway: as selects the step has no
         # control flow left (and on a GPU no predicate comes back to the host). Routing
-        # reads every expert, without the bound's branch.
-        one = functools.partial(_one_run, config, ("perm", "config"), False, want_held, want_first)
-        over_p = jax.vmap(one, in_axes=(None, 0, None), axis_name="perm")
-        over_c = jax.vmap(over_p, in_axes=(0, None, None), axis_name="config")
+        # reads every expert, without the bound's branch. One vmap over the C x P runs
+        # (not one over C of one over P) traces the step's scans once.
+        c, p = params.w_h.shape[0], orders.shape[0]
+        one = functools.partial(_one_run, config, (), False, want_held, want_first)
+        runs = jax.tree_util.tree_map(lambda x: jnp.repeat(x, p, axis=0), params)
         with as_selects():
-            res, first = over_c(params, orders, demos)
+            res, first = jax.vmap(one, in_axes=(0, 0, None))(runs, jnp.tile(orders, (c, 1)), demos)
+        res, first = jax.tree_util.tree_map(lambda x: x.reshape(c, p, *x.shape[1:]), (res, first))
     else:
         one = functools.partial(_one_run, config, ("config",), True, want_held, want_first)
         over_c = jax.vmap(one, in_axes=(0, None, None), axis_name="config")

@@ -326,7 +326,8 @@ def table_rows(summary: dict) -> list[tuple[str, str, str]]:
         ours = "—"
         if s["mean"] is not None:
             ours = f"{s['mean']:.1f} ± {s['std']:.1f} ({s['completed']} laps)"
-        rows.append((f"Lap time: {c} [s]", ours, _fmt(p.get("lap_time_s", {}).get(c), ".1f")))
+        theirs = p.get("lap_time_note", {}).get(c) or _fmt(p.get("lap_time_s", {}).get(c), ".1f")
+        rows.append((f"Lap time: {c} [s]", ours, theirs))
     rows.append(
         (
             "Speed-up impaired / model",
@@ -391,7 +392,7 @@ def table_rows(summary: dict) -> list[tuple[str, str, str]]:
             (
                 "Onset into hard zones [m]: model / dem.",
                 f"{onset(mo)} ({mo['early_laps']} early) / {onset(do)}",
-                "alike (Fig. 12)",
+                "— (Fig. 12 is §6.3, the real chair)",
             )
         )
     ls = summary["lengthscales"]

@@ -139,6 +139,7 @@ PAPER: dict[str, dict[str, Any]] = {
     "fig3a": {
         "source": "Soh & Demiris 2015, §5.4, Figs. 4-6 (simulated driver, Fig. 3a course)",
         "lap_time_s": {"baseline": 44.0, "impaired": 61.6, "demonstrator": 46.1, "model": 46.4},
+        "lap_time_note": {"model": "46.4 (Fig. 5; 46.5 in §5.4)"},
         "speedup": 61.6 / 46.4,
         "ks": {"statistic": 0.30, "p_value": 0.67},
         "auc_mixture_range": [0.97, 0.99],

@@ -192,6 +192,30 @@ def signature(base: ReproduceConfig, values: Sequence[Mapping[str, float]], chun
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+def default_chunk(base: ReproduceConfig, n_configs: int, device=None) -> int:
+    """Configurations a train/test call holds at once: as many as fit in a third of the
+    device's memory (a quarter of the host's on a CPU, 4 GiB where it cannot be read), at
+    about four model states per run (the model, the one after the first demonstration that
+    the closed loop drives, and the step's temporaries) and ``n_permutations`` runs a
+    configuration."""
+    from ladjax.policy import init
+
+    device = device or jax.devices()[0]
+    params = base.model.params(jnp.float32)
+    state = jax.eval_shape(lambda p: init(base.model, p), params)
+    per_run = sum(x.size * x.dtype.itemsize for x in jax.tree_util.tree_leaves(state))
+    per_config = 4 * per_run * base.n_permutations
+    stats = device.memory_stats() if hasattr(device, "memory_stats") else None
+    if stats and stats.get("bytes_limit"):
+        budget = stats["bytes_limit"] / 3
+    else:
+        try:
+            budget = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 4
+        except (ValueError, OSError, AttributeError):
+            budget = 4 * 2**30
+    return int(max(1, min(n_configs, budget // per_config)))
+
+
 def _chunk_path(folder: Path, sig: str, group: int, part: int) -> Path:
     return folder / f"chunk-{sig}-g{group:03d}-{part:05d}.json"
 
@@ -213,8 +237,8 @@ def run_study(
         base: the study's settings (course, sizes, seed, the base model, the gate).
         values: one ``{field: value}`` a configuration (:func:`grid_values`,
             :func:`random_values`); fields as :func:`check_fields` allows.
-        chunk: configurations a train/test call (default: all of a simulator setting at
-            once); every call of a setting has this size, the last padded.
+        chunk: configurations a train/test call (default: :func:`default_chunk`, from the
+            device's memory); every call of a setting has this size, the last padded.
         folder: where finished chunks are kept (``chunks/`` inside it) and resumed from;
             ``None``: nowhere.
         progress: ``progress(description, total) -> bar`` (``update``/``close``), e.g. tqdm.
@@ -238,7 +262,9 @@ def run_study(
     if base.model.assist_max_var is not None and base.gate_quantile is not None:
         raise ValueError("base: a fixed gate needs gate_quantile=None")
     progress = progress or (lambda desc, total: _Quiet())
-    sig = signature(base, values, chunk or 0)
+    # the chunk size is part of the signature: it changes the float reductions' batching
+    chunk = chunk or default_chunk(base, len(values))
+    sig = signature(base, values, chunk)
     chunk_dir = None if folder is None else Path(folder) / "chunks"
     if chunk_dir is not None:
         chunk_dir.mkdir(parents=True, exist_ok=True)
@@ -334,6 +360,7 @@ def run_study(
             bar.update(1)
         bar.close()
     timing["total_s"] = time.perf_counter() - t_start
+    timing["chunk"] = chunk
     timing["chunks_run"] = run_chunks
     timing["chunks_loaded"] = loaded
     return StudyResult(rows=rows, fields=fields, summaries=summaries, timing=timing)
