@@ -56,7 +56,8 @@ def _child(args) -> dict:
         from ladjax.sim import cached_env
 
         env = cached_env(course=args.course)
-        demos, _ = record_demonstrations(env, args.n_demos, horizon_steps(env, None), 0)
+        n_steps = horizon_steps(env, args.seconds)
+        demos, _ = record_demonstrations(env, args.n_demos, n_steps, 0)
     demos = jax.tree_util.tree_map(lambda x: x[: args.n_demos], demos)
     orders = np.stack(permutation_orders(args.n_demos, args.n_permutations, 0))
     out = {
@@ -65,7 +66,7 @@ def _child(args) -> dict:
         "n_permutations": args.n_permutations,
         "T": demos.n_steps,
     }
-    models = {"mixture": default_model(k_max=args.k_max)}
+    models = {"mixture": default_model(k_max=args.k_max, capacity=args.capacity)}
     if not args.no_single:
         models["single"] = models["mixture"].replace(k_max=1)
     for name, cfg in models.items():
@@ -101,6 +102,8 @@ def main() -> None:
     ap.add_argument("--n-demos", type=int, default=10)
     ap.add_argument("--n-permutations", type=int, default=15)
     ap.add_argument("--k-max", type=int, default=50)
+    ap.add_argument("--capacity", type=int, default=50)
+    ap.add_argument("--seconds", type=float, default=None, help="episode horizon [s]")
     ap.add_argument("--configs", type=int, default=1, help="configurations at once")
     ap.add_argument("--no-single", action="store_true")
     ap.add_argument("--repeats", type=int, default=2)
@@ -131,6 +134,9 @@ def main() -> None:
     }
     if args.out:
         write_json(args.out, payload)
+    failed = [v for v, r in results.items() if "error" in r]
+    if failed:
+        raise SystemExit(f"variants {failed} failed: {results[failed[0]]['error'][-500:]}")
 
 
 if __name__ == "__main__":

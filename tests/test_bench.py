@@ -43,6 +43,13 @@ SMALL = {
         "out.json",
         ["machine", "latency", "replay", "sweep", "async_dispatch", "overhead"],
     ),
+    "bench_protocol.py": (
+        ["--n-demos", "2", "--n-permutations", "2", "--k-max", "2", "--capacity", "6",
+         "--seconds", "8", "--no-single", "--repeats", "1", "--variants", "base",
+         "--out", "{tmp}/out.json"],
+        "out.json",
+        ["machine", "variants"],
+    ),
     "bench_reproduce.py": (
         ["reproduce", "--out", "{tmp}/out.json", "--", "--quick", "--demos", "2",
          "--permutations", "2", "--laps", "2", "--seconds", "30", "--k-max", "3",

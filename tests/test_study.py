@@ -113,6 +113,7 @@ def test_study_rejects_bad_axes_in_one_line(tmp_path):
         assert r.exit_code != 0 and match in r.output and "Traceback" not in r.output
 
 
+@pytest.mark.slow  # two more reproductions, a couple of minutes on a 2-core CPU
 def test_a_study_of_c_configurations_equals_c_separate_reproductions(tiny_study):
     """Row by row: the study's configuration equals `ladjax reproduce` with that model."""
     from ladjax.experiments.reproduce import ReproduceConfig, run_reproduce
@@ -159,6 +160,7 @@ SHARDED = textwrap.dedent(
 )
 
 
+@pytest.mark.slow  # a fresh process that compiles the protocol for four host devices
 def test_protocol_sharded_over_four_host_devices_equals_one_device():
     import os
 
