@@ -36,6 +36,10 @@ CURRENT = {
     ],
     "sim": ["bench_sim_cpu_cpu.json", "bench_sim_gpu_NVIDIA_H100_80GB_HBM3.json"],
     "runner": "bench_runner_lad_variants.json",
+    # `ladjax reproduce` (cold and warm compilation cache) and its protocol stage
+    "reproduce": ["bench_reproduce_gpu_H100.json"],
+    "protocol": [],
+    "study": [],
     # the variants' summary keeps no machine record; one of its runs' own files does
     "runner_machine": "bench_runner_lad_rt_pipeline.json",
 }
@@ -428,6 +432,85 @@ def _runner(results: Path) -> list[str]:
     return [*lines, f"{line} The table is `bench/results/{CURRENT['runner']}`.", ""]
 
 
+def _experiment(results: Path) -> list[str]:
+    """``ladjax reproduce`` end to end, its train/test stage alone, and ``ladjax study``."""
+    lines = [
+        "## The §5 experiment: `ladjax reproduce` and `ladjax study`",
+        "",
+        "`python bench/bench_reproduce.py reproduce`: the command in a fresh process, first "
+        "with an empty compilation cache (cold), then with the cache it filled (warm). "
+        "Targets on one GPU: cold ≤ 60 s, warm ≤ 20 s.",
+        "",
+    ]
+    rows = []
+    for name in CURRENT["reproduce"]:
+        data = _load(results, name)
+        stages = {t["kind"]: t for t in data.get("stage_timing", [])}
+        for kind in ("cold", "warm"):
+            t = stages.get(kind, {})
+            busy = (data["runs"][kind][0].get("gpu_busy") or {}).get("mean_utilization_pct")
+            rows.append(
+                [
+                    name,
+                    kind,
+                    f"{data[f'{kind}_s']['median']:.0f}",
+                    " / ".join(
+                        f"{t.get(k, float('nan')):.0f}"
+                        for k in ("demonstrations_s", "permutations_s", "closed_loop_s")
+                    ),
+                    "—" if busy is None else f"{busy:.0f} %",
+                ]
+            )
+    lines += _table(
+        ["file", "cache", "wall s", "demonstrations / train-test / laps s", "GPU busy"], rows
+    )
+    for name in CURRENT["reproduce"]:
+        lines.append(machine_line(_load(results, name), name))
+    lines.append("")
+    if CURRENT["protocol"]:
+        lines += [
+            "The train/test stage alone (`python bench/bench_protocol.py`): every permutation "
+            "of the mixture and the single-expert model, first call (compilation included) and "
+            "a second call, under `XLA_FLAGS` variants.",
+            "",
+        ]
+        rows = []
+        for name in CURRENT["protocol"]:
+            data = _load(results, name)
+            for variant, r in data["variants"].items():
+                for model in ("mixture", "single"):
+                    if model in r:
+                        m = r[model]
+                        rows.append(
+                            [
+                                name,
+                                variant,
+                                str(r.get("configs", 1)),
+                                model,
+                                f"{m['first_call_s']:.1f}",
+                                f"{m['seconds']['median']:.1f}",
+                            ]
+                        )
+        lines += _table(["file", "flags", "configs", "model", "first call s", "again s"], rows)
+        for name in CURRENT["protocol"]:
+            lines.append(machine_line(_load(results, name), name))
+        lines.append("")
+    for name in CURRENT["study"]:
+        data = _load(results, name)
+        sz = data["sizes"]
+        lines += [
+            f"`ladjax study` of {data['n_configurations']} configurations (K_max {sz['k_max']}, "
+            f"{sz['n_permutations']} permutations, {sz['n_demos']} demonstrations, "
+            f"{sz['n_laps']} laps per condition): {data['wall_s']:.0f} s, "
+            f"{_fmt(data['configuration_experiments_per_hour'])} configuration-experiments per "
+            "hour, compilation included.",
+            "",
+            machine_line(data, name),
+            "",
+        ]
+    return lines
+
+
 def render(results: Path, image_dir: str = "performance") -> tuple[str, dict[str, bytes]]:
     """The page's Markdown and its PNGs (``{path relative to the page: bytes}``)."""
     import matplotlib
@@ -453,6 +536,7 @@ def render(results: Path, image_dir: str = "performance") -> tuple[str, dict[str
         lines += more
         images.update(imgs)
     lines += _oiesgp(results)
+    lines += _experiment(results)
     lines += _runner(results)
     if image_dir != "performance":
         lines = [line.replace("](performance/", f"]({image_dir}/") for line in lines]
