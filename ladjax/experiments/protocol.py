@@ -194,9 +194,12 @@ def _where(pred, new, old):
 
 
 def _like(lane, tree):
-    """``tree`` batched like ``lane`` (a zero that every ``vmap`` axis batches). A scan
-    whose initial carry is batched only in part re-traces its body under ``vmap`` until
-    the carry's batching settles; batched from the start, it is traced once."""
+    """``tree`` batched like ``lane`` (a zero that every ``vmap`` axis batches; ``None``:
+    ``tree`` as it is). A scan whose initial carry is batched only in part re-traces its
+    body under ``vmap`` until the carry's batching settles; batched from the start, it is
+    traced once."""
+    if lane is None:
+        return tree
     return jax.tree_util.tree_map(lambda x: jnp.where(lane == 0, x, x), tree)
 
 
@@ -260,7 +263,10 @@ def _one_run(config: LADConfig, axes, bounded, want_held, want_first, params, or
         return jax.tree_util.tree_map(lambda x: x[lo:hi], d)
 
     n = order.shape[0]
-    lane = order[0] * 0 + (params.w_h * 0).astype(order.dtype)  # batched on every axis
+    # In the "vmap" layout every leaf ends up batched anyway, and batching the carries from
+    # the start spares the scans their re-tracing. In the "map" layout (``bounded``) leaves
+    # the configurations share stay unbatched: batched, their slices would become gathers.
+    lane = None if bounded else order[0] * 0 + (params.w_h * 0).astype(order.dtype)
     state, first, outs = _train(config, init(config, params), part(0, n - 1), bounded, axes, lane)
     tout = _predict(config, state, part(n - 1, n), bounded, axes, lane)
     outs = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), outs, tout)
