@@ -314,7 +314,7 @@ def sweep_throughput(k_max: int, n_configs: int, n_steps: int, n_demos: int, rep
         "config_steps_per_s": steps / s["median"],
         "median_auc_test": float(np.nanmedian(res.metrics["auc_test"])),
         "devices": [str(d) for d in jax.devices()],
-        "route_copy": mixtures(cfg)[0].config.route_copy,
+        "route_copy": mixtures(cfg)[0].config.layout.route_copy,
     }
     print(f"sweep K_max={k_max} C={n_configs}: {out['config_steps_per_s']:.3g} config-steps/s")
     return out

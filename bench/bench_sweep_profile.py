@@ -66,6 +66,7 @@ import numpy as np  # noqa: E402
 from common import machine_info, write_json  # noqa: E402
 
 from ladjax import data, policy  # noqa: E402
+from ladjax.mixture import Layout  # noqa: E402
 from ladjax.policy import sweeps  # noqa: E402
 
 _INSTR = re.compile(r"^\s*(?:ROOT\s+)?%?([\w.\-]+)\s*=")
@@ -216,7 +217,7 @@ def main() -> None:
             flag,
             choices=("auto", "on", "off"),
             default="auto",
-            help=f"LADConfig.{flag[2:].replace('-', '_')} as in bench_sweep_scaling.py",
+            help=f"Layout.{flag[2:].replace('-', '_')} as in bench_sweep_scaling.py",
         )
     ap.add_argument(
         "--command-buffers",
@@ -228,11 +229,8 @@ def main() -> None:
     args = ap.parse_args()  # --command-buffers was applied at import (above)
 
     choice = {"auto": None, "on": True, "off": False}
-    cfg = policy.LADConfig(
-        k_max=args.k_max,
-        route_copy=choice[args.route_copy],
-        pack_experts=choice[args.pack_experts],
-    )
+    layout = Layout(route_copy=choice[args.route_copy], pack_experts=choice[args.pack_experts])
+    cfg = policy.LADConfig(k_max=args.k_max, layout=layout)
     train = data.stack_demonstrations(
         [data.assistance_task(args.steps, seed=s)[0] for s in range(args.demos)]
     )

@@ -14,12 +14,12 @@ Every configuration replays ``--demos`` training demonstrations of ``--steps`` s
 capacity 50, float32) with ``--k-max`` experts. Throughput is configuration-steps/s, the
 median of ``--repeats`` timed calls after a compile call.
 
-``--route-copy on|off`` forces ``LADConfig.route_copy`` (default ``auto``: the slot-last routing
-copy of the bases on a CPU only; off routes from the experts' own bases, the layout question of
-``bench/bench_routing.py``); run both on the same machine to compare. The JSON records the
-choice that was made (``route_copy``). ``--pack-experts auto|on|off`` does the same for
-``LADConfig.pack_experts`` (``auto``: packed on a CPU only); the JSON records
-``pack_experts``.
+``--route-copy on|off`` forces ``Layout.route_copy`` of the model's ``LADConfig.layout``
+(default ``auto``: the slot-last routing copy of the bases on a CPU only; off routes from the
+experts' own bases, the layout question of ``bench/bench_routing.py``); run both on the same
+machine to compare. The JSON records the choice that was made (``route_copy``).
+``--pack-experts auto|on|off`` does the same for ``Layout.pack_experts`` (``auto``: packed on
+a CPU only); the JSON records ``pack_experts``.
 
 To try it on one machine without GPUs, force host devices (the figures then only show that
 the code runs; the forced devices share the same cores)::
@@ -39,6 +39,7 @@ import numpy as np
 from common import machine_info, summarize, write_json
 
 from ladjax import data, policy
+from ladjax.mixture import Layout
 from ladjax.policy.experts import mixtures
 
 
@@ -98,13 +99,13 @@ def main() -> None:
         "--route-copy",
         choices=("auto", "on", "off"),
         default="auto",
-        help="LADConfig.route_copy: auto (None: the copy on a CPU only), on (True), off (False)",
+        help="Layout.route_copy: auto (None: the copy on a CPU only), on (True), off (False)",
     )
     ap.add_argument(
         "--pack-experts",
         choices=("auto", "on", "off"),
         default="auto",
-        help="LADConfig.pack_experts: auto (None: packed on a CPU only), on (True), off (False)",
+        help="Layout.pack_experts: auto (None: packed on a CPU only), on (True), off (False)",
     )
     ap.add_argument("--out", default="bench/results/sweep_scaling.json")
     args = ap.parse_args()
@@ -112,11 +113,8 @@ def main() -> None:
     all_dev = jax.devices()
     counts = args.devices or [n for n in (1, 2, 4, 8, 16) if n <= len(all_dev)]
     choice = {"auto": None, "on": True, "off": False}
-    cfg = policy.LADConfig(
-        k_max=args.k_max,
-        route_copy=choice[args.route_copy],
-        pack_experts=choice[args.pack_experts],
-    )
+    layout = Layout(route_copy=choice[args.route_copy], pack_experts=choice[args.pack_experts])
+    cfg = policy.LADConfig(k_max=args.k_max, layout=layout)
     t0 = time.perf_counter()
     train, test = _demos(args.demos, args.steps)
     _log(f"demonstrations {time.perf_counter() - t0:.1f} s")
@@ -142,8 +140,8 @@ def main() -> None:
         {
             "machine": machine_info(),
             "settings": vars(args),
-            "route_copy": mixtures(cfg)[0].config.route_copy,
-            "pack_experts": mixtures(cfg)[0].config.pack_experts,
+            "route_copy": mixtures(cfg)[0].config.layout.route_copy,
+            "pack_experts": mixtures(cfg)[0].config.layout.pack_experts,
             "weak": weak,
             "strong": strong,
             "target_weak_efficiency": 0.85,

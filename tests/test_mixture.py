@@ -181,7 +181,7 @@ def assert_routing_in_step(ome, state):
     without a copy (the default off a CPU) it stays empty."""
     gp = getattr(state.experts, "gp", state.experts)  # OIESGPState or SOGPState
     want = np.moveaxis(np.asarray(gp.basis), -3, -1)
-    if not ome.config.route_copy:
+    if not ome.config.layout.route_copy:
         want = want[..., :0]
     np.testing.assert_array_equal(np.asarray(state.route_basis), want)
 
@@ -247,7 +247,7 @@ def test_routing_copy_follows_classifier_rebuilds_skips_and_hand_edits(rng):
     # A classifier's rebuild re-runs the online update over its BVs; non-finite samples and
     # learn=False must leave the copy as it was; a hand edit is re-synced by sync_routing.
     learner = sogp.oiesgp_classifier(capacity=5, tau=2, dim=2)
-    ome = mixture.mixture(learner, k_max=3, route_copy=True)
+    ome = mixture.mixture(learner, k_max=3, layout=mixture.Layout(route_copy=True))
     params = learner.params(lengthscale=1.0, amplitude=1.0, noise=0.1)
     xs = rng.normal(size=(160, 2, 2)) * 2.0
     xs[::17] = np.nan
@@ -282,7 +282,7 @@ def test_routing_without_the_copy_equals_routing_with_it(rng):
     learn = jnp.asarray(np.arange(160) % 5 != 0)
     runs = []
     for keep in (True, False):
-        ome = mixture.mixture(learner, k_max=3, route_copy=keep)
+        ome = mixture.mixture(learner, k_max=3, layout=mixture.Layout(route_copy=keep))
 
         def body(s, txyl, ome=ome):
             t, x, y, lr = txyl
@@ -306,10 +306,12 @@ def test_routing_without_the_copy_equals_routing_with_it(rng):
     ):
         np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12)
     np.testing.assert_array_equal(s_copy.usage, s_none.usage)
-    synced = mixture.mixture(learner, k_max=3, route_copy=False).sync_routing(s_none)
+    synced = mixture.mixture(
+        learner, k_max=3, layout=mixture.Layout(route_copy=False)
+    ).sync_routing(s_none)
     assert synced.route_basis.shape == s_none.route_basis.shape
     with pytest.raises(ValueError, match="route_copy"):
-        mixture.mixture(learner, k_max=3, route_copy="yes")
+        mixture.mixture(learner, k_max=3, layout=mixture.Layout(route_copy="yes"))
 
 
 @pytest.mark.parametrize("keep", [True, False])
@@ -319,7 +321,7 @@ def test_bounded_routing_equals_full_routing_and_reads_a_prefix(rng, keep):
     # full routing for every bound that covers the active experts.
     assert mixture.route_prefixes(10) == (3, 5, 10) and mixture.route_prefixes(1) == (1,)
     learner = sogp.classifier(capacity=4, tau=2, dim=2)
-    ome = mixture.mixture(learner, k_max=12, route_copy=keep)
+    ome = mixture.mixture(learner, k_max=12, layout=mixture.Layout(route_copy=keep))
     params = learner.params(lengthscale=2.0)
     xs = jnp.asarray(rng.normal(size=(3, 40, 2, 2)) * 3.0)
     ys = jnp.where(xs[..., -1, 0] > 0, 1.0, -1.0)
@@ -351,10 +353,12 @@ def test_routing_copy_by_default_only_where_the_backend_is_a_cpu(monkeypatch, ba
     monkeypatch.setattr(jax, "default_backend", lambda: backend)
     learner = sogp.classifier(capacity=4, tau=2, dim=2)
     ome = mixture.mixture(learner, k_max=2)
-    assert ome.config.route_copy is keep and mixture.MixtureConfig(2).route_copy is keep
+    assert ome.config.layout.route_copy is keep
+    assert mixture.MixtureConfig(2).layout.route_copy is keep
     state = ome.init(learner.params(lengthscale=1.0))
     assert state.route_basis.shape == ((2, 2, 2, 5) if keep else (2, 2, 2, 0))
-    assert mixture.mixture(learner, k_max=2, route_copy=not keep).config.route_copy is not keep
+    other = mixture.mixture(learner, k_max=2, layout=mixture.Layout(route_copy=not keep))
+    assert other.config.layout.route_copy is not keep
 
 
 def test_vmapped_bv_sum_recompute_follows_the_shared_schedule(rng):

@@ -453,7 +453,7 @@ def test_sweep_with_the_gpu_layouts_equals_the_cpu_layouts():
     from ladjax.mixture import unstacked
 
     cfg, params, trains, test, ref = _one_device_sweep()
-    gpu = cfg.replace(pack_experts=False, route_copy=False)
+    gpu = cfg.replace(layout=mixture.Layout(route_copy=False, pack_experts=False))
     res = policy.sweep(gpu, params, trains, test, keep_states=True)
     for k in ref.metrics:
         np.testing.assert_allclose(res.metrics[k], ref.metrics[k], rtol=1e-9, err_msg=k)
@@ -594,7 +594,7 @@ def test_save_load_round_trip_in_a_fresh_process(tmp_path):
 def test_model_without_routing_copy_replays_alike_and_round_trips(tmp_path):
     cfg_d, state_d = _trained()  # the default: decided by the backend
     has_copy = bool(mixture.default_route_copy())
-    cfg_o = dataclasses.replace(cfg_d, route_copy=not has_copy)  # the other layout
+    cfg_o = dataclasses.replace(cfg_d, layout=mixture.Layout(route_copy=not has_copy))  # other
     demo, _ = data.assistance_task(120, seed=2)
     # the default layout's replay is _trained's own program (no second compile)
     run_d = policy.replay(cfg_d, policy.init(cfg_d, cfg_d.params(jnp.float32)), demo)
@@ -610,9 +610,9 @@ def test_model_without_routing_copy_replays_alike_and_round_trips(tmp_path):
     cfg2, state2 = policy.load_model(path)
     assert cfg2 == cfg_n and state2.how.route_basis.shape == state_n.how.route_basis.shape
     with pytest.raises(ValueError, match="route_copy"):
-        policy.LADConfig(route_copy=1)
+        policy.LADConfig(layout=mixture.Layout(route_copy=1))
     # the default (None) is decided where the model is built: with the copy on a CPU
-    assert policy.LADConfig().route_copy is None
+    assert policy.LADConfig().layout is None
     assert (state_d.when.route_basis.shape[-1] > 0) is mixture.default_route_copy()
 
 

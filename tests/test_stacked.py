@@ -9,7 +9,7 @@ import pytest
 
 from ladjax import policy
 from ladjax.data import EnvironmentState, Label, Observation, UserState
-from ladjax.mixture import MixtureConfig, Stacked, unstacked
+from ladjax.mixture import Layout, MixtureConfig, Stacked, unstacked
 from ladjax.policy.experts import mixtures
 from ladjax.sogp.state import SOGPState
 
@@ -107,7 +107,7 @@ def test_learning_step_copies_no_expert_buffer(packed):
     targets' dependencies, and while the int32 row of an updated expert was computed from
     float32 reads that the float32 write did not wait for. Paper sizes: XLA's fusion
     choices, and so the copies, depend on them."""
-    cfg = policy.LADConfig(k_max=10, pack_experts=packed)
+    cfg = policy.LADConfig(k_max=10, layout=Layout(pack_experts=packed))
     model = policy.lad(cfg, donate=True)
     state = model.init()
     obs = _obs(cfg)
@@ -146,7 +146,9 @@ def _stream(cfg, n, seed=0):
 def test_plain_and_packed_storage_agree(tmp_path):
     """``pack_experts`` changes how the experts are stored, not what the model computes:
     the same stream gives bit-identical states and outputs, and each saves and loads."""
-    cfgs = [policy.LADConfig(k_max=3, capacity=6, pack_experts=p) for p in (True, False)]
+    cfgs = [
+        policy.LADConfig(k_max=3, capacity=6, layout=Layout(pack_experts=p)) for p in (True, False)
+    ]
     obs, labels = _stream(cfgs[0], 60)
     results = []
     for cfg in cfgs:
@@ -156,11 +158,11 @@ def test_plain_and_packed_storage_agree(tmp_path):
         for i, (o, lab) in enumerate(zip(obs, labels, strict=True)):
             state, out = model.step(state, o, lab if i < 45 else None)
             outs.append(out)
-        assert isinstance(state.when.experts, Stacked) is cfg.pack_experts
-        path = tmp_path / f"model_{cfg.pack_experts}.npz"
+        assert isinstance(state.when.experts, Stacked) is cfg.layout.pack_experts
+        path = tmp_path / f"model_{cfg.layout.pack_experts}.npz"
         policy.save_model(path, cfg, state)
         _, loaded = policy.load_model(path)
-        assert isinstance(loaded.when.experts, Stacked) is cfg.pack_experts
+        assert isinstance(loaded.when.experts, Stacked) is cfg.layout.pack_experts
         for a, b in zip(
             jax.tree_util.tree_leaves(unstacked(state)),
             jax.tree_util.tree_leaves(unstacked(loaded)),
@@ -178,7 +180,7 @@ def test_plain_and_packed_storage_agree(tmp_path):
 
 def test_sync_routing_stores_experts_as_the_config_says():
     packed = policy.LADConfig(k_max=3, capacity=5, adapt=False)
-    plain = packed.replace(pack_experts=False)
+    plain = packed.replace(layout=Layout(pack_experts=False))
     (when_p, _), (when_q, _) = mixtures(packed), mixtures(plain)
     s = policy.init(packed).when
     assert isinstance(s.experts, Stacked)
@@ -196,6 +198,6 @@ def test_sync_routing_stores_experts_as_the_config_says():
 
 def test_pack_experts_must_be_a_bool():
     with pytest.raises(ValueError, match="pack_experts"):
-        policy.LADConfig(pack_experts="yes")
+        policy.LADConfig(layout=Layout(pack_experts="yes"))
     with pytest.raises(ValueError, match="pack_experts"):
-        MixtureConfig(k_max=2, pack_experts=1)
+        MixtureConfig(k_max=2, layout=Layout(pack_experts=1))

@@ -3,7 +3,7 @@
 The experts are **one stacked pytree** with a leading ``K_max`` axis (the expert's ``init``
 ``vmap``ped over ``K_max``), on a CPU stored one buffer per dtype
 (:class:`~ladjax.mixture.Stacked`, which reads like the pytree: ``state.experts.gp.basis`` is
-``(K, M, tau, d)``; ``MixtureConfig.pack_experts``), an ``active`` mask and per-expert
+``(K, M, tau, d)``; :attr:`Layout.pack_experts`), an ``active`` mask and per-expert
 ``usage`` counts. No Python loop
 runs over experts and no shape depends on data: routing is a masked argmin over ``K_max``
 distances, and an update gathers one expert, updates it and scatters it back.
@@ -46,6 +46,7 @@ from jaxtyping import Array, Bool, Float, Int
 from ladjax._branch import cond_or_keep
 from ladjax._compat import is_tracer
 from ladjax._jit import LazyJit, fixed_scalar
+from ladjax.mixture.layout import Layout
 from ladjax.mixture.stacked import Stacked
 from ladjax.sogp.config import SOGPConfig
 from ladjax.sogp.learner import SparseOnlineGP
@@ -116,18 +117,6 @@ def _adapt(learner) -> _Expert:
 # ---------------------------------------------------------------------------------------------
 # State, info, config.
 # ---------------------------------------------------------------------------------------------
-def default_route_copy() -> bool:
-    """Whether a mixture keeps its slot-last routing copy when not told: where JAX's default
-    backend is a CPU (the layout that is fastest there; see :class:`MixtureConfig`)."""
-    return jax.default_backend() == "cpu"
-
-
-def default_pack_experts() -> bool:
-    """Whether a mixture stores its experts packed (:class:`Stacked`) when not told: where
-    JAX's default backend is a CPU (see :class:`MixtureConfig`)."""
-    return jax.default_backend() == "cpu"
-
-
 @dataclasses.dataclass(frozen=True)
 class MixtureConfig:
     """Static configuration of the mixture (hashable).
@@ -136,31 +125,19 @@ class MixtureConfig:
         k_max: maximum number of experts ``K_max`` (the leading axis of the stacked experts).
         combine: ``"wta"`` winner-takes-all prediction (paper eq. 8) or ``"precision"``
             (precision-weighted combination of the active experts' latent posteriors).
-        route_copy: keep a slot-last copy of the experts' bases for routing
-            (``MixtureState.route_basis``). Default: on where JAX's default backend is a
-            CPU (:func:`default_route_copy`). On a CPU the copy makes routing faster. On
-            a GPU, routing from the experts' own feature-minor bases is the faster one
-            (``bench/bench_routing.py``), and it saves the copy's upkeep (a transpose and a
-            scatter per update; ``bench/bench_sweep_scaling.py``). Only speed
-            depends on it: results agree up to the order of a sum.
-        pack_experts: store the experts as a :class:`~ladjax.mixture.Stacked`, one buffer
-            per dtype, instead of one stacked array per leaf. Default: on where JAX's
-            default backend is a CPU (:func:`default_pack_experts`). On a CPU a LAD step
-            then passes 26 arrays instead of 74 and reads or writes an expert with one
-            slice per dtype. On a GPU the per-leaf layout measured a little faster
-            (``bench/bench_sweep_scaling.py``; the docs' *Performance* page). Only speed and
-            the number of state arrays depend on it: results are bit-identical.
         spawn_test: what the expert-creation test compares with ``-log w_gen``: ``"eq7"``
             (default, the paper) the eq. 7 distance ``d_k``; ``"spread"`` its excess over
             the expert's own spread ``1 - S_k / m_k^2`` (opt-in; routing to the nearest
             expert is eq. 7's either way).
+        layout: how the state is stored (:class:`Layout`; speed only), always resolved: a
+            ``None`` in the given layout is replaced by the default backend's choice when
+            the config is made (default: :class:`Layout` ``()``, both fields the backend's).
     """
 
     k_max: int
     combine: Combine = "wta"
-    route_copy: bool = dataclasses.field(default_factory=default_route_copy)
-    pack_experts: bool = dataclasses.field(default_factory=default_pack_experts)
     spawn_test: SpawnTest = "eq7"
+    layout: Layout = dataclasses.field(default_factory=Layout)
 
     def __post_init__(self):
         k = self.k_max
@@ -168,12 +145,13 @@ class MixtureConfig:
             raise ValueError(f"k_max: expected a positive int (number of experts), got {k!r}")
         if self.combine not in ("wta", "precision"):
             raise ValueError(f"combine: expected 'wta' or 'precision', got {self.combine!r}")
-        if not isinstance(self.route_copy, bool):
-            raise ValueError(f"route_copy: expected a bool, got {self.route_copy!r}")
-        if not isinstance(self.pack_experts, bool):
-            raise ValueError(f"pack_experts: expected a bool, got {self.pack_experts!r}")
         if self.spawn_test not in ("eq7", "spread"):
             raise ValueError(f"spawn_test: expected 'eq7' or 'spread', got {self.spawn_test!r}")
+        if not isinstance(self.layout, Layout):
+            raise TypeError(
+                f"layout: expected a ladjax.mixture.Layout, got {type(self.layout).__name__}"
+            )
+        object.__setattr__(self, "layout", self.layout.resolved())  # frozen: set once, here
 
 
 class MixtureState(NamedTuple):
@@ -182,7 +160,7 @@ class MixtureState(NamedTuple):
     Attributes:
         experts: the expert states stacked on a leading ``K`` axis (``SOGPState`` or
             ``OIESGPState``): a plain stacked pytree, or with
-            ``MixtureConfig.pack_experts`` a :class:`~ladjax.mixture.Stacked` (one buffer
+            :attr:`Layout.pack_experts` a :class:`~ladjax.mixture.Stacked` (one buffer
             per dtype; attribute access reads like the stacked pytree). Inactive slots hold
             untouched initial states.
         active: ``(K,)`` bool, experts in use (slots fill in order and are never freed).
@@ -194,7 +172,7 @@ class MixtureState(NamedTuple):
             :func:`update` keeps in step. Routing reduces each kernel row over the ``d``
             features; with the slots minor that reduction vectorises (faster on a CPU at
             the paper's sizes). Empty, ``(K, tau, d, 0)``, without a copy
-            (``MixtureConfig.route_copy``): routing then reads the experts' bases. After
+            (:attr:`Layout.route_copy`): routing then reads the experts' bases. After
             editing ``experts`` by hand, call ``OnlineMixture.sync_routing``.
         w_gen: ``()`` traced expert-creation threshold in ``(0, 1]``.
         n_seen: ``()`` int32, samples offered to the mixture.
@@ -316,7 +294,7 @@ def _route_copy(expert: _Expert, experts, keep: bool):
 
 def _stored(config: MixtureConfig, experts, lead: int):
     """``experts`` (a plain stacked pytree or a :class:`Stacked`) in the config's storage."""
-    if config.pack_experts:
+    if config.layout.pack_experts:
         return experts if isinstance(experts, Stacked) else Stacked.pack(experts, lead=lead)
     return _view(experts)
 
@@ -325,7 +303,7 @@ def sync_routing(config: MixtureConfig, expert: _Expert, state: MixtureState) ->
     """``state`` after a hand edit of its experts: ``route_basis`` re-derived from the experts'
     bases (a state without a routing copy keeps its empty one), and the experts, given as a
     plain stacked pytree (leaves ``(..., K, ...)``) or a :class:`Stacked`, stored as
-    ``config.pack_experts`` says."""
+    ``config.layout.pack_experts`` says."""
     experts = _stored(config, state.experts, state.active.ndim)
     return state._replace(
         experts=experts, route_basis=_route_copy(expert, _view(experts), _has_copy(state))
@@ -358,7 +336,7 @@ def init(
         active=jnp.zeros((k,), bool),
         usage=jnp.zeros((k,), jnp.int32),
         bv_sum=jnp.zeros((k,), dtype),
-        route_basis=_route_copy(expert, _view(experts), config.route_copy),
+        route_basis=_route_copy(expert, _view(experts), config.layout.route_copy),
         w_gen=jnp.asarray(w_gen, dtype),
         n_seen=jnp.zeros((), jnp.int32),
     )
@@ -647,9 +625,8 @@ def mixture(
     k_max: int = 50,
     *,
     combine: Combine = "wta",
-    route_copy: bool | None = None,
-    pack_experts: bool | None = None,
     spawn_test: SpawnTest = "eq7",
+    layout: Layout | None = None,
 ) -> OnlineMixture:
     """An online mixture of ``k_max`` experts of type ``learner``.
 
@@ -658,13 +635,12 @@ def mixture(
             :class:`ladjax.sogp.OIESGP` (``oiesgp_regressor``/``oiesgp_classifier``).
         k_max: maximum number of experts (Table 1: 50).
         combine: prediction rule, ``"wta"`` (eq. 8) or ``"precision"``.
-        route_copy: keep a slot-last routing copy of the bases (see :class:`MixtureConfig`);
-            ``None``: :func:`default_route_copy`, on where the default backend is a CPU.
-        pack_experts: store the experts one buffer per dtype (see :class:`MixtureConfig`);
-            ``None``: :func:`default_pack_experts`, on where the default backend is a CPU.
         spawn_test: ``"eq7"`` (the paper: spawn when ``exp(-d_k) < w_gen`` for every
             expert) or ``"spread"`` (``d_k`` less the expert's own spread; see
             :class:`MixtureConfig`).
+        layout: how the state is stored (:class:`Layout`: the routing copy, packed
+            experts; speed only). ``None``, or a ``None`` field: the default backend's
+            choice (:meth:`Layout.resolved`).
 
     Example::
 
@@ -674,11 +650,7 @@ def mixture(
         state, info = ome.update(state, window, y)
         pred = ome.predict(state, window)
     """
-    if route_copy is None:
-        route_copy = default_route_copy()
-    if pack_experts is None:
-        pack_experts = default_pack_experts()
-    config = MixtureConfig(k_max, combine, route_copy, pack_experts, spawn_test)
+    config = MixtureConfig(k_max, combine, spawn_test, Layout() if layout is None else layout)
     expert = _adapt(learner)
     check_x = functools.partial(_check_x, expert.config)
     check_xy = functools.partial(_check_xy, expert.config)

@@ -20,7 +20,7 @@ import numpy as np
 
 from ladjax import __version__
 from ladjax.data.npzfile import read_npz, write_npz
-from ladjax.mixture import unstacked
+from ladjax.mixture import Layout, unstacked
 from ladjax.policy.config import ExpertDefaults, LADConfig
 from ladjax.policy.experts import mixtures
 from ladjax.policy.model import LADState, init
@@ -30,18 +30,38 @@ FORMAT = "ladjax.policy.model"
 FORMAT_VERSION = 1
 
 
+_OLD_LAYOUT = ("route_copy", "pack_experts")  # top-level keys before ``layout`` held them
+
+
 def config_to_dict(config: LADConfig) -> dict:
-    """A JSON-ready dict of ``config`` (nested ``when``/``how``/``sngd`` included)."""
+    """A JSON-ready dict of ``config`` (nested ``when``/``how``/``sngd``/``layout`` included;
+    ``layout`` is ``None`` where the config leaves it to the backend)."""
     return dataclasses.asdict(config)
 
 
 def config_from_dict(d: dict) -> LADConfig:
-    """The inverse of :func:`config_to_dict` (validated by :class:`LADConfig`)."""
+    """The inverse of :func:`config_to_dict` (validated by :class:`LADConfig`).
+
+    Also reads the dicts of earlier versions (saved models, recordings), which held the
+    layout as top-level ``route_copy``/``pack_experts`` keys: they become ``layout`` (both
+    ``None``: no layout, the backend decides, as it did then).
+    """
     d = dict(d)
     d["when"] = ExpertDefaults(**d["when"])
     d["how"] = ExpertDefaults(**d["how"])
     s = {k: tuple(v) if isinstance(v, list) else v for k, v in d["sngd"].items()}
     d["sngd"] = SNGD(**s)
+    old = {k: d.pop(k) for k in _OLD_LAYOUT if k in d}
+    if old and "layout" in d:
+        raise ValueError(
+            f"layout: given twice, as 'layout' and as the older top-level {', '.join(old)}"
+        )
+    layout = d.get("layout")
+    if old:
+        layout = Layout(**old) if any(v is not None for v in old.values()) else None
+    elif isinstance(layout, dict):
+        layout = Layout(**layout)
+    d["layout"] = layout
     return LADConfig(**d)
 
 

@@ -19,6 +19,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from ladjax.data.types import feature_dim, group_lengthscales
+from ladjax.mixture.layout import Layout
 from ladjax.sogp.config import SOGPParams, make_params
 from ladjax.sogp.sngd import SNGD
 
@@ -96,20 +97,15 @@ class LADConfig:
         rebuild: how an adaptive expert follows a hyper-parameter step (``"bvs"``: the exact
             GP on its BVs; ``"sites"``: keep what every sample contributed).
         combine: mixture prediction rule, ``"wta"`` (paper eq. 8) or ``"precision"``.
-        route_copy: the mixtures keep a slot-last copy of their experts' bases for routing
-            (:class:`ladjax.mixture.MixtureConfig`): faster on a CPU; ``False`` routes from
-            the bases themselves, faster on a GPU.
-            ``None`` (default): decided where the model is built, on where JAX's default
-            backend is a CPU (:func:`ladjax.mixture.default_route_copy`). Speed only: the
-            results agree up to the order of a sum.
-        pack_experts: the mixtures store their experts one buffer per dtype
-            (:class:`ladjax.mixture.Stacked`): faster on a CPU, a little slower on a GPU (see
-            :class:`ladjax.mixture.MixtureConfig`). ``None`` (default): on where JAX's default
-            backend is a CPU (:func:`ladjax.mixture.default_pack_experts`). Speed only: the
-            results are bit-identical.
         spawn_test: the mixtures' expert-creation test (:class:`ladjax.mixture.MixtureConfig`):
             ``"eq7"`` (the paper) or ``"spread"`` (eq. 7's distance less the expert's own
             spread; not in the paper).
+        layout: how both mixtures store their state, a :class:`ladjax.mixture.Layout`
+            (a slot-last routing copy of the experts' bases, the experts packed one buffer
+            per dtype): speed only, the results agree. ``None`` (default), or a ``None``
+            field: decided where the model is built, by JAX's default backend there
+            (:meth:`ladjax.mixture.Layout.resolved`), so a saved config runs with the
+            layout that is fastest where it is loaded.
         rate_hz: the learner's sample rate [Hz] (10 in the paper; faster loops decimate).
         assist_max_var: optional confidence gate (not in the paper; default off): assist only
             where the How-to-Help latent variance ``V[f(x)]`` is below this fraction of the
@@ -147,9 +143,8 @@ class LADConfig:
     sngd: SNGD = DEFAULT_SNGD
     rebuild: Literal["bvs", "sites"] = "bvs"
     combine: Literal["wta", "precision"] = "wta"
-    route_copy: bool | None = None
-    pack_experts: bool | None = None
     spawn_test: Literal["eq7", "spread"] = "eq7"
+    layout: Layout | None = None
     rate_hz: float = 10.0
     assist_max_var: float | None = None
     max_speed: float = 5.0
@@ -189,10 +184,6 @@ class LADConfig:
             raise ValueError(f"rebuild: expected 'bvs' or 'sites', got {self.rebuild!r}")
         if self.combine not in ("wta", "precision"):
             raise ValueError(f"combine: expected 'wta' or 'precision', got {self.combine!r}")
-        if self.route_copy is not None and not isinstance(self.route_copy, bool):
-            raise ValueError(f"route_copy: expected None or a bool, got {self.route_copy!r}")
-        if self.pack_experts is not None and not isinstance(self.pack_experts, bool):
-            raise ValueError(f"pack_experts: expected None or a bool, got {self.pack_experts!r}")
         if self.spawn_test not in ("eq7", "spread"):
             raise ValueError(f"spawn_test: expected 'eq7' or 'spread', got {self.spawn_test!r}")
         if not np.isfinite(self.rate_hz) or self.rate_hz <= 0:
@@ -202,6 +193,9 @@ class LADConfig:
             raise ValueError(
                 f"assist_max_var: expected None or a fraction of sigma_f^2 in (0, 1], got {g!r}"
             )
+        if self.layout is not None and not isinstance(self.layout, Layout):
+            got = type(self.layout).__name__
+            raise TypeError(f"layout: expected None or a ladjax.mixture.Layout, got {got}")
 
     @property
     def dim(self) -> int:

@@ -27,12 +27,7 @@ def _learner(cfg, likelihood: str):
 @functools.lru_cache(maxsize=64)
 def mixtures(cfg) -> tuple[OnlineMixture, OnlineMixture]:
     """``(when, how)``: the When-to-Help classifier and How-to-Help regressor mixtures."""
-    opts = dict(
-        combine=cfg.combine,
-        route_copy=cfg.route_copy,
-        pack_experts=cfg.pack_experts,
-        spawn_test=cfg.spawn_test,
-    )
+    opts = dict(combine=cfg.combine, spawn_test=cfg.spawn_test, layout=cfg.layout)
     when = mixture(_learner(cfg, "probit"), cfg.k_max, **opts)
     how = mixture(_learner(cfg, "gaussian"), cfg.k_max, **opts)
     return when, how
