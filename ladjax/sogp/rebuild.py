@@ -109,7 +109,12 @@ def _rebuild_replay(config: SOGPConfig, state: SOGPState, params: SOGPParams) ->
         return (post, active, size + full.astype(jnp.int32), src), None
 
     start = (posterior(fresh), fresh.active, fresh.size, jnp.zeros((n,), jnp.int32))
-    (post, active, size, src), _ = jax.lax.scan(body, start, order)
+    # On an accelerator every trip of a loop waits for the host to read its predicate, and a
+    # rebuild is a loop over all ``capacity`` slots: unrolled by ten it makes a tenth of the
+    # trips, with the same arithmetic in the same order. A CPU loops at no such cost, and
+    # the unrolled body would only lengthen its compile.
+    unroll = 1 if jax.default_backend() == "cpu" else min(n, 10)
+    (post, active, size, src), _ = jax.lax.scan(body, start, order, unroll=unroll)
     both = active[:, None] & active[None, :]
     return state._replace(
         params=params,
