@@ -8,6 +8,8 @@ from pathlib import Path
 
 import click
 
+from ladjax.commands._sizes import size_options
+
 
 class GateParam(click.ParamType):
     """``auto`` (from the demonstrations), ``off`` (also ``none``: no gate) or a fixed
@@ -66,24 +68,7 @@ class CourseParam(click.ParamType):
     help="Small settings (4 demonstrations, 3 permutations, 6 laps, K_max 10): "
     "a few minutes on a 2-core CPU.",
 )
-@click.option("--demos", type=click.IntRange(min=2), default=None, help="Demonstrations [10].")
-@click.option(
-    "--permutations", type=click.IntRange(min=1), default=None, help="Random orders [15]."
-)
-@click.option(
-    "--laps", type=click.IntRange(min=1), default=None, help="Closed-loop laps per condition [20]."
-)
-@click.option(
-    "--seconds",
-    type=click.FloatRange(min=1.0),
-    default=None,
-    help="Episode horizon [s] (default: 4 s per metre of course + 10 s).",
-)
-@click.option("--k-max", type=click.IntRange(min=1), default=None, help="Experts per mixture [50].")
-@click.option("--capacity", type=click.IntRange(min=1), default=None, help="BVs per expert [50].")
-@click.option(
-    "--adapt/--no-adapt", default=None, help="Adapt hyper-parameters online (OIESGP) [adapt]."
-)
+@size_options
 @click.option(
     "--rebuild",
     type=click.Choice(["bvs", "sites"]),

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import click
 
+from ladjax.commands._sizes import size_options
 from ladjax.commands.reproduce import CourseParam, GateParam
 
 OUTPUTS = ("study.csv", "study.json", "study_pareto.png")
@@ -75,24 +76,7 @@ def parse_axis(text: str) -> tuple[str, float, float, int | None]:
     is_flag=True,
     help="The small settings of `ladjax reproduce --quick` for every configuration.",
 )
-@click.option("--demos", type=click.IntRange(min=2), default=None, help="Demonstrations [10].")
-@click.option(
-    "--permutations", type=click.IntRange(min=1), default=None, help="Random orders [15]."
-)
-@click.option(
-    "--laps", type=click.IntRange(min=1), default=None, help="Closed-loop laps per condition [20]."
-)
-@click.option(
-    "--seconds",
-    type=click.FloatRange(min=1.0),
-    default=None,
-    help="Episode horizon [s] (default: 4 s per metre of course + 10 s).",
-)
-@click.option("--k-max", type=click.IntRange(min=1), default=None, help="Experts per mixture [50].")
-@click.option("--capacity", type=click.IntRange(min=1), default=None, help="BVs per expert [50].")
-@click.option(
-    "--adapt/--no-adapt", default=None, help="Adapt hyper-parameters online (OIESGP) [adapt]."
-)
+@size_options
 @click.option(
     "--assist-max-var",
     type=GateParam(),

@@ -14,6 +14,29 @@ import numpy as np
 
 from ladjax.sim.course import Course, box_corners
 
+ZONE_COLORS = {"hard_right": "#d62728", "soft_right": "#ff9f1c", "left": "#2a9d8f"}
+"""The colour of each turn-zone kind in the course figures."""
+
+
+def draw_zones(ax, course: Course, alpha: float = 0.25, fontsize: float = 8) -> None:
+    """The turn zones of ``course`` on matplotlib axes ``ax``: each zone's stretch of the
+    centreline in its kind's colour (:data:`ZONE_COLORS`), its name at the apex."""
+    line = course.line
+    for name, kind, s0, b, a in zip(
+        course.zone_names,
+        course.zone_kinds,
+        course.zone_s,
+        course.zone_before,
+        course.zone_after,
+        strict=True,
+    ):
+        s = np.mod(np.linspace(s0 - b, s0 + a, 30), line.length)
+        idx = np.minimum((s / line.ds).astype(int), len(line.s) - 1)
+        color = ZONE_COLORS[kind]
+        ax.plot(line.points[idx, 0], line.points[idx, 1], lw=6, alpha=alpha, color=color)
+        apex = line.points[min(int(s0 / line.ds), len(line.s) - 1)]
+        ax.annotate(name, apex, fontsize=fontsize, ha="center", va="center", weight="bold")
+
 
 def plot_course(
     course: Course,
@@ -46,20 +69,7 @@ def plot_course(
     line = course.line
     pts = np.concatenate([line.points, line.points[:1]])
     ax.plot(pts[:, 0], pts[:, 1], ls="--", lw=0.8, color="0.55", label="centreline")
-    colors = {"hard_right": "#d62728", "soft_right": "#ff9f1c", "left": "#2a9d8f"}
-    for name, kind, s0, b, a in zip(
-        course.zone_names,
-        course.zone_kinds,
-        course.zone_s,
-        course.zone_before,
-        course.zone_after,
-        strict=True,
-    ):
-        s = np.mod(np.linspace(s0 - b, s0 + a, 30), line.length)
-        idx = np.minimum((s / line.ds).astype(int), len(line.s) - 1)
-        ax.plot(line.points[idx, 0], line.points[idx, 1], lw=6, alpha=0.25, color=colors[kind])
-        apex = line.points[min(int(s0 / line.ds), len(line.s) - 1)]
-        ax.annotate(name, apex, fontsize=8, ha="center", va="center", weight="bold")
+    draw_zones(ax, course)
     sf = line.points[0]
     h = line.heading[0]
     n = np.array([-np.sin(h), np.cos(h)]) * 0.6

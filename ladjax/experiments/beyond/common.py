@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ladjax._platform import cpu_model
+from ladjax.experiments.report import machine_info
 from ladjax.experiments.reproduce import (
     horizon_steps,
     record_demonstrations,
@@ -239,19 +239,7 @@ def closed_loop_metrics(course: Course, loop: dict) -> dict:
 
 def machine() -> dict:
     """Where a run ran: backend, device, CPU and versions."""
-    import os
-    import platform
-
-    dev = jax.devices()[0]
-    return {
-        "backend": jax.default_backend(),
-        "device": getattr(dev, "device_kind", str(dev)),
-        "n_devices": jax.device_count(),
-        "cpu": cpu_model(),
-        "cpu_count": os.cpu_count(),
-        "jax": jax.__version__,
-        "python": platform.python_version(),
-    }
+    return machine_info()
 
 
 def stats(values) -> dict:

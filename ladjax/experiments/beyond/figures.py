@@ -22,24 +22,11 @@ def _course_axes(ax, course) -> None:
     from matplotlib.patches import Polygon
 
     from ladjax.sim.course import box_corners
+    from ladjax.sim.plot import draw_zones
 
     for corners in box_corners(course.walls):
         ax.add_patch(Polygon(corners, closed=True, color="#8a6a52"))
-    line = course.line
-    colors = {"hard_right": "#d62728", "soft_right": "#ff9f1c", "left": "#2a9d8f"}
-    for name, kind, s0, b, a in zip(
-        course.zone_names,
-        course.zone_kinds,
-        course.zone_s,
-        course.zone_before,
-        course.zone_after,
-        strict=True,
-    ):
-        s = np.mod(np.linspace(s0 - b, s0 + a, 30), line.length)
-        idx = np.minimum((s / line.ds).astype(int), len(line.s) - 1)
-        ax.plot(line.points[idx, 0], line.points[idx, 1], lw=6, alpha=0.2, color=colors[kind])
-        apex = line.points[min(int(s0 / line.ds), len(line.s) - 1)]
-        ax.annotate(name, apex, fontsize=7, ha="center", va="center", weight="bold")
+    draw_zones(ax, course, alpha=0.2, fontsize=7)
     x0, y0, x1, y1 = course.extent
     ax.set_xlim(x0 - 0.2, x1 + 0.2)
     ax.set_ylim(y0 - 0.2, y1 + 0.2)
