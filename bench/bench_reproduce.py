@@ -171,6 +171,14 @@ def bench_reproduce(args, extra):
     }
 
 
+def _commit(root: str) -> str | None:
+    """The commit checked out at ``root`` (``None`` outside a git checkout)."""
+    r = subprocess.run(
+        ["git", "-C", root, "rev-parse", "--short", "HEAD"], capture_output=True, text=True
+    )
+    return r.stdout.strip() or None if r.returncode == 0 else None
+
+
 def bench_study(args, extra):
     with tempfile.TemporaryDirectory() as tmp:
         cache = os.path.join(tmp, "cache")
@@ -230,6 +238,7 @@ def bench_ab(args, extra):
         "what": "ladjax reproduce, this checkout against a base, alternating, warm caches",
         "args": extra,
         "base": sides["base"],
+        "base_commit": _commit(sides["base"]),
         "wall_s": {k: summarize(v) for k, v in walls.items()},
         "inside_total_s": {k: summarize(v) for k, v in inner.items()},
         "new_over_base_median": summarize(walls["new"])["median"]

@@ -38,7 +38,8 @@ CURRENT = {
     "runner": "bench_runner_lad_variants.json",
     # `ladjax reproduce` (cold and warm compilation cache) and its protocol stage
     "reproduce": ["bench_reproduce_gpu_H100.json"],
-    "protocol": [],
+    "reproduce_ab": "reproduce_ab_cpu_quick.json",
+    "protocol": ["protocol_gpu_H200_ae60ac2.json"],
     "study": [],
     # the variants' summary keeps no machine record; one of its runs' own files does
     "runner_machine": "bench_runner_lad_rt_pipeline.json",
@@ -467,6 +468,17 @@ def _experiment(results: Path) -> list[str]:
     for name in CURRENT["reproduce"]:
         lines.append(machine_line(_load(results, name), name))
     lines.append("")
+    ab = _load(results, CURRENT["reproduce_ab"])
+    lines += [
+        f"On the CPU, `ladjax reproduce {' '.join(ab['args'])}` against "
+        f"{ab.get('base_commit', 'an earlier checkout')} (`bench_reproduce.py ab`: alternating runs, warm caches): "
+        f"{_spread(ab['wall_s']['new'], digits=3)} s against "
+        f"{_spread(ab['wall_s']['base'], digits=3)} s (median [min, max] of "
+        f"{ab['wall_s']['new']['repeats']} rounds).",
+        "",
+        machine_line(ab, CURRENT["reproduce_ab"]),
+        "",
+    ]
     if CURRENT["protocol"]:
         lines += [
             "The train/test stage alone (`python bench/bench_protocol.py`): every permutation "
