@@ -38,3 +38,39 @@ def size_options(command):
     for option in reversed(_OPTIONS):
         command = option(command)
     return command
+
+
+def size_changes(
+    *,
+    course: str,
+    seed: int,
+    single: bool,
+    demos: int | None,
+    permutations: int | None,
+    laps: int | None,
+    seconds: float | None,
+    k_max: int | None,
+    capacity: int | None,
+    adapt: bool | None,
+) -> tuple[dict, dict]:
+    """The ``ReproduceConfig`` and model changes the size options ask for.
+
+    Returns ``(changes, model)``: keyword changes for ``ReproduceConfig.replace`` and for
+    its ``model.replace``. An option left unset (``None``) keeps the base config's value, so
+    ``--quick`` and the full defaults both stay the starting point.
+    """
+    changes: dict = {"course": course, "seed": seed, "single_expert": single}
+    for key, value in (
+        ("n_demos", demos),
+        ("n_permutations", permutations),
+        ("n_laps", laps),
+        ("seconds", seconds),
+    ):
+        if value is not None:
+            changes[key] = value
+    model = {
+        k: v
+        for k, v in (("k_max", k_max), ("capacity", capacity), ("adapt", adapt))
+        if v is not None
+    }
+    return changes, model

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from ladjax.commands._sizes import size_options
+from ladjax.commands._sizes import size_changes, size_options
 
 
 class GateParam(click.ParamType):
@@ -141,19 +141,18 @@ def command(
     )
 
     base = ReproduceConfig.quick() if quick else ReproduceConfig()
-    changes = {"course": course, "seed": seed, "single_expert": single}
-    for key, value in (
-        ("n_demos", demos),
-        ("n_permutations", permutations),
-        ("n_laps", laps),
-        ("seconds", seconds),
-    ):
-        if value is not None:
-            changes[key] = value
-    model = {}
-    for key, value in (("k_max", k_max), ("capacity", capacity), ("adapt", adapt)):
-        if value is not None:
-            model[key] = value
+    changes, model = size_changes(
+        course=course,
+        seed=seed,
+        single=single,
+        demos=demos,
+        permutations=permutations,
+        laps=laps,
+        seconds=seconds,
+        k_max=k_max,
+        capacity=capacity,
+        adapt=adapt,
+    )
     if rebuild is not None:
         model["rebuild"] = rebuild
     if how_l_user is not None:

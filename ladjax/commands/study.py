@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from ladjax.commands._sizes import size_options
+from ladjax.commands._sizes import size_changes, size_options
 from ladjax.commands.reproduce import CourseParam, GateParam
 
 OUTPUTS = ("study.csv", "study.json", "study_pareto.png")
@@ -186,20 +186,18 @@ def command(
         )
 
     base = ReproduceConfig.quick() if quick else ReproduceConfig()
-    changes = {"course": course, "seed": seed, "single_expert": single}
-    for key, value in (
-        ("n_demos", demos),
-        ("n_permutations", permutations),
-        ("n_laps", laps),
-        ("seconds", seconds),
-    ):
-        if value is not None:
-            changes[key] = value
-    model = {
-        k: v
-        for k, v in (("k_max", k_max), ("capacity", capacity), ("adapt", adapt))
-        if v is not None
-    }
+    changes, model = size_changes(
+        course=course,
+        seed=seed,
+        single=single,
+        demos=demos,
+        permutations=permutations,
+        laps=laps,
+        seconds=seconds,
+        k_max=k_max,
+        capacity=capacity,
+        adapt=adapt,
+    )
     if assist_max_var != GateParam.AUTO:
         changes["gate_quantile"] = None
         model["assist_max_var"] = None if assist_max_var == GateParam.OFF else assist_max_var
