@@ -5,9 +5,10 @@ from __future__ import annotations
 
 import math
 import os
-import uuid
 
 import click
+
+from ladjax.data.atomic import write_atomic
 
 force_option = click.option(
     "--force",
@@ -52,15 +53,4 @@ def nonnegative_finite(ctx: click.Context, param: click.Parameter, value):
 def write_text_atomic(path, text: str) -> None:
     """Write ``text`` to ``path`` through a temporary file in the same folder and a rename,
     so an interrupted write leaves the old file (or none), never a half-written one."""
-    path = os.fspath(path)
-    tmp = os.path.join(os.path.dirname(os.path.abspath(path)), f".ladjax-{uuid.uuid4().hex}.tmp")
-    try:
-        with open(tmp, "x") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_atomic(path, lambda f: f.write(text), binary=False, suffix=".tmp")

@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import json
 import os
-import uuid
 import zipfile
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
+from ladjax.data.atomic import write_atomic
 from ladjax.data.jsonable import dumps
 
 _HEADER = "__header__"
@@ -30,21 +30,7 @@ def write_npz(path: str | os.PathLike, header: Mapping[str, Any], arrays: Mappin
     except TypeError as err:
         raise TypeError(f"header: {err}") from err
     out[_HEADER] = np.frombuffer(text.encode(), np.uint8)
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    # a fresh name opened exclusively, not mkstemp: mkstemp makes the file owner-only,
-    # where open() gives it the mode the user's umask asks for
-    tmp = os.path.join(folder, f".ladjax-{uuid.uuid4().hex}.npz.tmp")
-    try:
-        with open(tmp, "xb") as f:
-            np.savez(f, **out)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_atomic(path, lambda f: np.savez(f, **out), binary=True, suffix=".npz.tmp")
 
 
 def read_npz(
