@@ -268,3 +268,23 @@ def fmt(v, spec=".3f") -> str:
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return "—"
     return f"{v:{spec}}"
+
+
+def ruled(head: str) -> list[str]:
+    """A table's first lines: ``head`` and a rule under it (both indented two spaces)."""
+    return [head, "  " + "-" * (len(head) - 2)]
+
+
+def lap_cell(lap_time: dict) -> str:
+    """A lap-time cell, ``mean ± std`` [s], from :func:`stats` of lap times (``—``: no lap)."""
+    if lap_time["mean"] is None:
+        return "—"
+    return f"{lap_time['mean']:.1f} ± {lap_time['std']:.1f}"
+
+
+def assisted_cells(steps_assisted: dict) -> str:
+    """The ``in hard`` and ``soft/left/none`` cells of :func:`closed_loop_metrics`'s
+    ``steps_assisted``: the fraction of assisted steps in hard right turns, then the counts
+    of assisted steps elsewhere."""
+    za = steps_assisted
+    return f"{fmt(za['hard_fraction'], '.1%'):>8} {za['soft_right']:>5}/{za['left']}/{za['none']}"

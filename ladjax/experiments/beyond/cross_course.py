@@ -208,18 +208,17 @@ def format_table(summary: dict) -> str:
         f"  {'train -> test':<24} {'test AUC (median, min)':>23} {'RMSE w':>7} "
         f"{'lap [s]':>12} {'/dem.':>6} {'in hard':>8} {'soft/left/none':>15}"
     )
-    lines = [head, "  " + "-" * (len(head) - 2)]
+    lines = common.ruled(head)
     for key, r in summary["runs"].items():
         t, c = r["test"], r["closed_loop"]
         a = t["auc"]["median"]
         lt = c["lap_time_s"]
-        lap = "—" if lt["mean"] is None else f"{lt['mean']:.1f} ± {lt['std']:.1f}"
+        lap = common.lap_cell(lt)
         za = c["steps_assisted"]
         rng = f"(min {f(t['auc']['min'], '.3f')})"
         lines.append(
             f"  {key:<24} {f(a, '.4f'):>8} {rng:>14} {f(t['rmse_angular']['median'], '.3f'):>7} "
-            f"{lap:>12} {f(c['over_demonstrator']):>6} {f(za['hard_fraction'], '.1%'):>8} "
-            f"{za['soft_right']:>5}/{za['left']}/{za['none']}"
+            f"{lap:>12} {f(c['over_demonstrator']):>6} {common.assisted_cells(za)}"
         )
     return "\n".join(lines)
 

@@ -124,10 +124,10 @@ def format_table(summary: dict) -> str:
         f"  {'spawn test':<10} {'experts W/H':>11} {'test AUC':>9} {'RMSE w':>7} "
         f"{'model lap [s]':>14} {'/dem.':>6} {'in hard':>8} {'spread med (radius)':>20}"
     )
-    lines = [head, "  " + "-" * (len(head) - 2)]
+    lines = common.ruled(head)
     for rule, r in summary["rules"].items():
         lt = r["lap_time_s"]["model"]
-        lap = "—" if lt["mean"] is None else f"{lt['mean']:.1f} ± {lt['std']:.1f}"
+        lap = common.lap_cell(lt)
         sp = r["spreads"]
         spread = "—" if sp["spread"] is None else f"{sp['spread']['median']:.3f}"
         lines.append(

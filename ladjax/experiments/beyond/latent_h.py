@@ -229,15 +229,14 @@ def format_table(summary: dict) -> str:
     for src, s in summary["sources"].items():
         t, c = s["test"], s["closed_loop"]
         lt = c["lap_time_s"]
-        lap = "—" if lt["mean"] is None else f"{lt['mean']:.1f} ± {lt['std']:.1f}"
+        lap = common.lap_cell(lt)
         za = c["steps_assisted"]
         lines.append(
             f"  {src:<11} {f(t['auc']['median'], '.4f'):>7} "
             f"[{f(t['auc']['min'], '.3f')}, {f(t['auc']['max'], '.3f')}] "
             f"{f(t['rmse_angular']['median'], '.3f'):>7} "
             f"{f(t['experts_when']['median'], '.0f'):>7} "
-            f"{lap:>12} {f(c['over_demonstrator']):>6} {f(za['hard_fraction'], '.1%'):>8} "
-            f"{za['soft_right']:>5}/{za['left']}/{za['none']}"
+            f"{lap:>12} {f(c['over_demonstrator']):>6} {common.assisted_cells(za)}"
         )
     return "\n".join(lines)
 
