@@ -30,7 +30,6 @@ import numpy as np
 
 from ladjax.data.types import N_LASER
 from ladjax.io.clock import Clock, ManualClock, MonotonicClock
-from ladjax.io.haptics import CommandMap, PairedControllers
 from ladjax.io.mcap_write import Recorder
 from ladjax.io.runner import HapticLoop, Runner, RunnerConfig
 
@@ -364,18 +363,8 @@ def build_rig_session(
                 meta["can_log"] = os.path.basename(cfg.can_log)
             rec = Recorder(cfg.record, meta, threaded=realtime, overwrite=cfg.overwrite)
             closers.append(rec.abort)
-        haptics = HapticLoop(
-            user,
-            demo,
-            clock,
-            controllers=PairedControllers(limited_control=cfg.limited),
-            user_map=CommandMap(right_turn_limit=0.15 if cfg.limited else None),
-            demonstrator_map=CommandMap(),
-            recorder=rec,
-        )
-        runner_cfg = cfg.runner
-        if runner_cfg.mode != cfg.mode:
-            runner_cfg = RunnerConfig(**{**runner_cfg.__dict__, "mode": cfg.mode})
+        haptics = HapticLoop.paired(user, demo, clock, limited=cfg.limited, recorder=rec)
+        runner_cfg = cfg.runner.with_mode(cfg.mode)
         link = ChairLink(bus, clock)
         laser_fn = chair.laser if chair is not None else (laser or no_laser)
         runner = Runner(

@@ -172,6 +172,35 @@ class HapticLoop:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
+    @classmethod
+    def paired(
+        cls,
+        user: HapticDevice,
+        demonstrator: HapticDevice | None,
+        clock: Clock,
+        *,
+        limited: bool,
+        recorder: Recorder | None = None,
+        record_every: int = 1,
+    ) -> HapticLoop:
+        """The session's force loop: the paired PD controllers and the user's impairment.
+
+        ``limited`` turns on the controllers' ``limited_control`` and caps the user's right
+        turns at 0.15 of full command (the §6.1.2 impairment); the demonstrator's grip maps
+        to a command unimpaired. Every session backend builds its loop this way, so the
+        impairment is defined once.
+        """
+        return cls(
+            user,
+            demonstrator,
+            clock,
+            controllers=PairedControllers(limited_control=limited),
+            user_map=CommandMap(right_turn_limit=0.15 if limited else None),
+            demonstrator_map=CommandMap(),
+            recorder=recorder,
+            record_every=record_every,
+        )
+
     def open(self) -> None:
         """Open both devices; if the demonstrator's fails, the user's is closed again."""
         self.user.open()
@@ -368,6 +397,12 @@ class RunnerConfig:
     pipeline: bool = True
     gc: str = "freeze"
     warmup_steps: int = 300
+
+    def with_mode(self, mode: str) -> RunnerConfig:
+        """This config with ``mode`` set (itself when it already has that mode)."""
+        if self.mode == mode:
+            return self
+        return RunnerConfig(**{**self.__dict__, "mode": mode})
 
     def __post_init__(self) -> None:
         if self.mode not in ("demonstrate", "assist", "manual"):

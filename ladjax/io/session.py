@@ -18,7 +18,6 @@ import numpy as np
 from ladjax.io.can import ChairLink, SimChair, virtual_bus
 from ladjax.io.clock import Clock, ManualClock, MonotonicClock
 from ladjax.io.falcon import FalconDevice, FtdiTransport, LinkFaults, ScriptedHand, SimFirmware
-from ladjax.io.haptics import CommandMap, PairedControllers
 from ladjax.io.mcap_write import Recorder
 from ladjax.io.realtime import safe_stop_signals, signals_deferred
 from ladjax.io.runner import HapticLoop, Runner, RunnerConfig
@@ -149,21 +148,17 @@ def build_sim_session(
             "backend": "sim",
         }
         rec = Recorder(cfg.record, meta, threaded=cfg.realtime, overwrite=cfg.overwrite)
-    haptics = HapticLoop(
+    haptics = HapticLoop.paired(
         user,
         demo,
         clock,
-        controllers=PairedControllers(limited_control=cfg.limited),
-        user_map=CommandMap(right_turn_limit=0.15 if cfg.limited else None),
-        demonstrator_map=CommandMap(),
+        limited=cfg.limited,
         recorder=rec,
         record_every=cfg.record_devices_every,
     )
     if cfg.chair_silent_after is not None:
         chair.silent_after = clock.now() + cfg.chair_silent_after
-    runner_cfg = cfg.runner
-    if runner_cfg.mode != cfg.mode:
-        runner_cfg = RunnerConfig(**{**runner_cfg.__dict__, "mode": cfg.mode})
+    runner_cfg = cfg.runner.with_mode(cfg.mode)
     runner = Runner(
         step,
         state,
@@ -270,14 +265,7 @@ def build_hardware_session(
         if record
         else None
     )
-    haptics = HapticLoop(
-        user,
-        demo,
-        clock,
-        controllers=PairedControllers(limited_control=limited),
-        user_map=CommandMap(right_turn_limit=0.15 if limited else None),
-        recorder=rec,
-    )
+    haptics = HapticLoop.paired(user, demo, clock, limited=limited, recorder=rec)
     link = ChairLink(bus, clock)
     try:
         runner = Runner(step, state, haptics, link, laser, clock, cfg, recorder=rec)
