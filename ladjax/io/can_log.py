@@ -14,7 +14,7 @@ from __future__ import annotations
 import os
 from collections.abc import Iterable
 
-from ladjax.io.importers import can_messages_to_recording
+from ladjax.io.importers import can_log_reader, can_messages_to_recording
 from ladjax.io.mcap_read import Recording
 
 try:  # optional: the [io] extra
@@ -48,16 +48,8 @@ def read_frames(path: str | os.PathLike) -> list:
     path = os.fspath(path)
     if not os.path.isfile(path):
         raise FileNotFoundError(path)
-    try:
-        reader = can.LogReader(path)
-        try:
-            return list(reader)
-        finally:
-            stop = getattr(reader, "stop", None)
-            if stop is not None:
-                stop()
-    except (ValueError, TypeError, IndexError, KeyError, EOFError, OSError) as err:
-        raise ValueError(f"{path}: not a CAN log python-can can read ({err})") from err
+    with can_log_reader(path) as reader:
+        return list(reader)
 
 
 def read_can_log(path: str | os.PathLike) -> Recording:

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -58,6 +59,26 @@ def can_messages_to_recording(messages: Iterable, recorder: Recorder) -> dict[st
     return counts
 
 
+@contextmanager
+def can_log_reader(path: str) -> Iterator:
+    """python-can's reader of the log at ``path``, stopped on leaving.
+
+    A ``ValueError, TypeError, IndexError, KeyError, EOFError`` or ``OSError`` raised while
+    the log is opened or read (python-can's parsers raise these on text or bytes that are
+    not their format) leaves as one ``ValueError`` naming ``path``. Needs python-can.
+    """
+    try:
+        reader = can.LogReader(path)
+        try:
+            yield reader
+        finally:
+            stop = getattr(reader, "stop", None)
+            if stop is not None:
+                stop()
+    except (ValueError, TypeError, IndexError, KeyError, EOFError, OSError) as err:
+        raise ValueError(f"{path}: not a CAN log python-can can read ({err})") from err
+
+
 def import_can_log(
     log_path: str | os.PathLike, out_path: str | os.PathLike, overwrite: bool = False
 ) -> dict[str, int]:
@@ -79,17 +100,8 @@ def import_can_log(
     with Recorder(
         out_path, {"imported_from": os.path.basename(log_path)}, overwrite=overwrite
     ) as rec:
-        try:
-            reader = can.LogReader(log_path)
-            try:
-                counts = can_messages_to_recording(reader, rec)
-            finally:
-                stop = getattr(reader, "stop", None)
-                if stop is not None:
-                    stop()
-        except (ValueError, TypeError, IndexError, KeyError, EOFError, OSError) as err:
-            # python-can's parsers raise these on text or bytes that are not their format
-            raise ValueError(f"{log_path}: not a CAN log python-can can read ({err})") from err
+        with can_log_reader(log_path) as reader:
+            counts = can_messages_to_recording(reader, rec)
         if counts["frames"] == 0:
             raise ValueError(f"{log_path}: no CAN frames in it (not a CAN log?)")
         rec.write("/session", 0.0, {"event": "end", "summary": counts})
