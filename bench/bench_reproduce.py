@@ -34,7 +34,7 @@ import threading
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import machine_info, summarize
+from common import machine_info, nvidia_smi, summarize
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -50,12 +50,7 @@ class GpuSampler:
     def _run(self):
         while not self._stop.is_set():
             try:
-                out = subprocess.run(
-                    ["nvidia-smi", "--query-gpu=utilization.gpu", "--format=csv,noheader,nounits"],
-                    capture_output=True,
-                    text=True,
-                    timeout=5,
-                )
+                out = nvidia_smi("utilization.gpu", "csv,noheader,nounits", timeout=5)
                 self.samples.append(float(out.stdout.split()[0]))
             except (OSError, ValueError, IndexError, subprocess.SubprocessError):
                 pass

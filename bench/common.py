@@ -49,6 +49,20 @@ def _source() -> dict:
     return info
 
 
+def nvidia_smi(query: str, fmt: str, timeout: float) -> subprocess.CompletedProcess:
+    """``nvidia-smi --query-gpu=<query> --format=<fmt>``, its output captured as text.
+
+    Raises ``OSError`` where there is no ``nvidia-smi`` and ``subprocess.TimeoutExpired``
+    after ``timeout`` [s]; the caller decides what a missing GPU means.
+    """
+    return subprocess.run(
+        ["nvidia-smi", f"--query-gpu={query}", f"--format={fmt}"],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
 def machine_info() -> dict:
     """CPU model, core count, OS, Python and package versions, JAX devices, ``XLA_FLAGS``."""
     import jax
@@ -58,12 +72,7 @@ def machine_info() -> dict:
     cpu = cpu_model()
     gpu = None
     try:
-        out = subprocess.run(
-            ["nvidia-smi", "--query-gpu=name,memory.total,driver_version", "--format=csv,noheader"],
-            capture_output=True,
-            text=True,
-            timeout=10,
-        )
+        out = nvidia_smi("name,memory.total,driver_version", "csv,noheader", timeout=10)
         if out.returncode == 0:
             gpu = out.stdout.strip()
     except (OSError, subprocess.SubprocessError):
