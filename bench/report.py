@@ -39,6 +39,7 @@ CURRENT = {
     # `ladjax reproduce` (cold and warm compilation cache) and its protocol stage
     "reproduce": ["bench_reproduce_gpu_H100.json"],
     "reproduce_ab": "reproduce_ab_cpu_quick.json",
+    "live": "live_ab_cpu.json",
     "protocol": ["protocol_gpu_H200_ae60ac2.json"],
     "study": [],
     # the variants' summary keeps no machine record; one of its runs' own files does
@@ -433,6 +434,45 @@ def _runner(results: Path) -> list[str]:
     return [*lines, f"{line} The table is `bench/results/{CURRENT['runner']}`.", ""]
 
 
+LIVE_ROWS = {
+    "sogp_scan.per_step_us": "SOGP C = 50, per step in `lax.scan`",
+    "sogp_jit_call.p50_us": "SOGP C = 50, own `jax.jit`, one call a sample: p50",
+    "sogp_eager.p50_us": "SOGP C = 50, `gp.update` from Python: p50",
+    "sogp_eager.p99_us": "— p99",
+    "sogp_eager_c500.p50_us": "SOGP C = 500, `gp.update` from Python: p50",
+    "sogp_eager_c500.p99_us": "— p99",
+    "lad_k10.p50_us": "LAD step K_max = 10, learning, `policy.live`: p50",
+    "lad_k50.p50_us": "LAD step K_max = 50, learning, `policy.live`: p50",
+    "lad_k50.p99_us": "— p99",
+}
+
+
+def _live(results: Path) -> list[str]:
+    """One sample at a time from Python, beside the C++ reference (``bench_live.py``)."""
+    name = CURRENT["live"]
+    data = _load(results, name)
+    commits = data.get("checkout_commits", {})
+    sides = [(c, commits.get(c, c)) for c in data["checkouts"]]
+    cpp = data["summary"]["cpp_per_sample_us"]["median"]
+    lines = [
+        "## The live path",
+        "",
+        "One sample at a time from Python (`python bench/bench_live.py`): d = 19, tau = 10, "
+        "every step a full update and a deletion, float32, each figure from its own process "
+        f"pinned to one core, {len(data['rounds'])} rounds alternating the checkouts with the "
+        f"clean-room C++ (Eigen) reference, which took {cpp:.1f} µs a sample. Medians over the "
+        "rounds, µs.",
+        "",
+    ]
+    rows = []
+    for key, label in LIVE_ROWS.items():
+        rows.append([label, *(f"{data['summary'][c][key]['median']:.0f}" for c, _ in sides)])
+    lines += _table(["µs", *(label for _, label in sides)], rows)
+    if data.get("note"):
+        lines += [data["note"], ""]
+    return [*lines, machine_line(data, name), ""]
+
+
 def _experiment(results: Path) -> list[str]:
     """``ladjax reproduce`` end to end, its train/test stage alone, and ``ladjax study``."""
     lines = [
@@ -549,6 +589,7 @@ def render(results: Path, image_dir: str = "performance") -> tuple[str, dict[str
         images.update(imgs)
     lines += _oiesgp(results)
     lines += _experiment(results)
+    lines += _live(results)
     lines += _runner(results)
     if image_dir != "performance":
         lines = [line.replace("](performance/", f"]({image_dir}/") for line in lines]
