@@ -10,6 +10,9 @@ random windows, so each one is novel), float32. Timed, each in its own pinned pr
   README's one-sample-at-a-time usage calls it;
 - ``sogp_eager_c500``: the same at capacity 500 (its p99 shows any step that costs more than
   the others, such as a periodic O(C^3) re-factorisation);
+- ``sogp_live``: :func:`ladjax.sogp.live` (packed, donated), one call per sample;
+- ``sogp_live_c500``: the same at capacity 500 with ``refactor_every=0`` (no periodic
+  re-factorisation: the live setting the docs recommend);
 - ``lad_k10`` / ``lad_k50``: the LAD step learning from ``h = 1`` through
   :func:`ladjax.policy.live` (packed, donated), Table 1 otherwise.
 
@@ -133,6 +136,32 @@ def worker(args) -> dict:
     eager5(0)
     out["sogp_eager_c500"] = _per_call(eager5, n)
 
+    if hasattr(sogp, "live"):  # the packed live path (absent from older checkouts)
+        lv = sogp.live(gp)
+        packed = [lv.pack(full)]
+
+        def live_call(i):
+            packed[0], info = lv.update(packed[0], x32[100 + i], y32[100 + i])
+            return info.var  # read on the host, as a live loop does
+
+        live_call(0)
+        out["sogp_live"] = _per_call(live_call, n)
+
+        # refactor_every=0: no periodic O(m^3) re-factorisation on a live step
+        gp0 = sogp.regressor(capacity=500, tau=TAU, dim=D, refactor_every=0)
+        lv0 = sogp.live(gp0)
+        body0 = jax.jit(
+            lambda s, x, y: jax.lax.scan(lambda s, xy: (gp0.update(s, *xy)[0], None), s, (x, y))[0]
+        )
+        packed = [lv0.pack(body0(fresh(gp0.init(params(gp0))), x32[:fill], y32[:fill]))]
+
+        def live500(i):
+            packed[0], info = lv0.update(packed[0], x32[fill + i], y32[fill + i])
+            return info.var
+
+        live500(0)
+        out["sogp_live_c500"] = _per_call(live500, n)
+
     for k_max in (10, 50):
         model = policy.lad(k_max=k_max)
         live = policy.live(model)
@@ -248,6 +277,11 @@ def main() -> None:
         s["c500_p99_over_p50"] = (
             s["sogp_eager_c500.p99_us"]["median"] / s["sogp_eager_c500.p50_us"]["median"]
         )
+        if "sogp_live.p50_us" in s:
+            s["ratio_live_p50_to_cpp"] = s["sogp_live.p50_us"]["median"] / cpp
+            s["live_c500_p99_over_p50"] = (
+                s["sogp_live_c500.p99_us"]["median"] / s["sogp_live_c500.p50_us"]["median"]
+            )
         summary[c] = s
     payload = {
         "benchmark": "bench_live",

@@ -17,7 +17,8 @@ there is no import cycle):
 - ``experiments`` (the paper's protocols) uses ``sim``, ``io`` and ``policy``; the
   ``ladjax`` command (``cli`` and ``commands``) sits on top. Neither holds mathematics.
 
-The private helpers ``_compat``, ``_jit`` and ``_branch`` sit under ``data`` and ``sogp``;
+The private helpers ``_compat``, ``_jit``, ``_branch`` and ``_packed`` (the live adapters'
+packed states) sit under ``data`` and ``sogp``;
 this module itself re-exports ``data``, ``kernels`` and ``sogp``.
 """
 

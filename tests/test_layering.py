@@ -25,11 +25,12 @@ PACKAGE = ROOT / "ladjax"
 BELOW: dict[str, tuple[str, ...]] = {
     "_compat": (),
     "_branch": (),
+    "_packed": (),
     "_platform": (),
     "_jit": ("_compat",),
     "data": ("_compat",),
     "kernels": ("data",),
-    "sogp": ("kernels", "_branch", "_jit"),
+    "sogp": ("kernels", "_branch", "_jit", "_packed"),
     "ladjax": ("sogp",),
     "mixture": ("sogp",),
     "policy": ("mixture", "ladjax"),

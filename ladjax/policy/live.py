@@ -26,7 +26,6 @@ host, so :meth:`LiveModel.step` returns when the step is done; for sweeps and re
 from __future__ import annotations
 
 import functools
-import math
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
@@ -36,6 +35,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from ladjax._compat import compiler_options
+from ladjax._packed import HostVector, PackedLayout, PackedState, flat, vector_fields
 from ladjax.data import (
     N_LASER,
     AssistantState,
@@ -46,83 +46,8 @@ from ladjax.data import (
     label_vector,
     observation_vector,
 )
-from ladjax.mixture import Stacked
 from ladjax.policy.config import LADConfig
 from ladjax.policy.model import LADModel, LADState, PolicyOutput, lad, step
-
-SMALL_BYTES = 16 * 1024
-"""A state leaf smaller than this is packed; larger ones (the experts' float buffers and
-routing bases) stay separate arrays, updated in place by a donated step."""
-
-
-class PackedState(NamedTuple):
-    """A :class:`~ladjax.policy.LADState` with its small leaves in one buffer per dtype.
-
-    Attributes:
-        large: the state's large leaves (``>= SMALL_BYTES``), as they are.
-        small: every other leaf, laid end to end in one 1-D buffer per dtype (the layout of
-            :class:`~ladjax.mixture.Stacked`).
-
-    Made by :meth:`LiveModel.pack`; :meth:`LiveModel.unpack` gives the ``LADState`` back,
-    bit for bit. The layout is the :class:`LiveModel`'s, not stored here, so this is a plain
-    tuple of arrays (cheap for a jitted call to take).
-    """
-
-    large: tuple[Array, ...]
-    small: tuple[Array, ...]
-
-    def __repr__(self) -> str:
-        def shapes(arrays):
-            return ", ".join(f"{np.dtype(a.dtype).name}{tuple(a.shape)}" for a in arrays)
-
-        return f"PackedState(large=[{shapes(self.large)}], small=[{shapes(self.small)}])"
-
-
-class _Layout(NamedTuple):
-    """Where each leaf of a LADState goes in a PackedState (static, hashable)."""
-
-    treedef: Any  # of LADState
-    large: tuple[int, ...]  # leaf indices kept as they are
-    small: Any  # the Stacked layout of the other leaves
-
-    @classmethod
-    def of(cls, state) -> _Layout:
-        leaves, treedef = jax.tree_util.tree_flatten(state)
-        large = tuple(
-            i
-            for i, a in enumerate(leaves)
-            if math.prod(a.shape) * np.dtype(a.dtype).itemsize >= SMALL_BYTES
-        )
-        small = [a for i, a in enumerate(leaves) if i not in large]
-        # the layout only: packing abstract leaves allocates nothing
-        layout = jax.eval_shape(lambda *a: Stacked.pack(a, lead=0), *small).layout
-        return cls(treedef, large, layout)
-
-    def pack(self, state: LADState) -> PackedState:
-        leaves = jax.tree_util.tree_leaves(state)
-        small = Stacked.pack(tuple(a for i, a in enumerate(leaves) if i not in self.large), lead=0)
-        return PackedState(tuple(leaves[i] for i in self.large), small.buffers)
-
-    def update(self, packed: PackedState, old: LADState, new: LADState) -> PackedState:
-        """``packed`` (which holds ``old``) made to hold ``new``: only the small leaves that
-        are not ``old``'s own arrays are written, each into its slice (in place when the
-        buffers are donated), so an assisting step leaves the experts' counters alone."""
-        old_leaves = jax.tree_util.tree_leaves(old)
-        new_leaves = jax.tree_util.tree_leaves(new)
-        small = [i for i in range(len(new_leaves)) if i not in self.large]
-        buffers = list(packed.small)
-        for f, i in zip(self.small.leaves, small, strict=True):
-            if new_leaves[i] is not old_leaves[i]:
-                part = jnp.ravel(new_leaves[i]).astype(buffers[f.buffer].dtype)
-                buffers[f.buffer] = buffers[f.buffer].at[f.offset : f.offset + f.size].set(part)
-        return PackedState(tuple(new_leaves[i] for i in self.large), tuple(buffers))
-
-    def unpack(self, packed: PackedState) -> LADState:
-        small = iter(Stacked(packed.small, self.small).unpack())
-        large = iter(packed.large)
-        n = self.treedef.num_leaves
-        leaves = [next(large) if i in self.large else next(small) for i in range(n)]
-        return jax.tree_util.tree_unflatten(self.treedef, leaves)
 
 
 def _inputs(config: LADConfig, x: Float[Array, " n"]) -> tuple[Observation, Label | None]:
@@ -140,17 +65,13 @@ def _inputs(config: LADConfig, x: Float[Array, " n"]) -> tuple[Observation, Labe
     return obs, Label(h=x[config.dim], a=x[config.dim + 1 : config.dim + 3])
 
 
-def _flat(out: PolicyOutput, dtype) -> Float[Array, " n"]:
-    return jnp.concatenate([jnp.ravel(a).astype(dtype) for a in out])
-
-
-def _learn(config: LADConfig, layout: _Layout, packed: PackedState, x):
+def _learn(config: LADConfig, layout: PackedLayout, packed: PackedState, x):
     state = layout.unpack(packed)
     new, out = step(config, state, *_inputs(config, x))
-    return layout.update(packed, state, new), _flat(out, x.dtype)
+    return layout.update(packed, state, new), flat(out, x.dtype)
 
 
-def _assist(config: LADConfig, layout: _Layout, small, large, x):
+def _assist(config: LADConfig, layout: PackedLayout, small, large, x):
     """An unlabelled step: only small leaves change (the window and two counters), so the
     large ones go in and are not returned."""
     packed = PackedState(large, small)
@@ -159,54 +80,24 @@ def _assist(config: LADConfig, layout: _Layout, small, large, x):
     packed = layout.update(packed, state, new)
     if any(a is not b for a, b in zip(packed.large, large, strict=True)):
         raise RuntimeError("internal: an assisting step changed a large state leaf")
-    return packed.small, _flat(out, x.dtype)
+    return packed.small, flat(out, x.dtype)
 
 
-class LiveOutput:
+class LiveOutput(HostVector):
     """A step's :class:`~ladjax.policy.PolicyOutput` as one host vector, read field by field.
 
     ``out.command``, ``out.assist``, ... give what the ``PolicyOutput`` field holds, as numpy
     values of its dtype (a scalar or a ``(2,)`` array); :meth:`policy_output` gives the whole
-    ``PolicyOutput``. A live loop gets one of these a step right after the XLA program, whose
-    working set has pushed the interpreter's out of the caches (every Python operation then
-    costs several times its warm figure), so making one does nothing but keep the vector.
+    ``PolicyOutput``.
     """
 
-    __slots__ = ("_fields", "vector")
+    __slots__ = ()
 
     def __init__(self, vector: np.ndarray, fields: dict[str, tuple[int | slice, Any]]):
-        self.vector = vector
-        self._fields = fields
-
-    def __getattr__(self, name: str):
-        try:
-            index, convert = self._fields[name]
-        except KeyError:
-            raise AttributeError(name) from None
-        value = self.vector[index]
-        return value if convert is None else convert(value)
+        super().__init__(vector, fields, PolicyOutput)
 
     def policy_output(self) -> PolicyOutput:
-        return PolicyOutput(*(getattr(self, f) for f in PolicyOutput._fields))
-
-    def __repr__(self) -> str:
-        return repr(self.policy_output()).replace("PolicyOutput", "LiveOutput", 1)
-
-
-def _fields(shapes: PolicyOutput, dtype) -> dict[str, tuple[int | slice, Any]]:
-    """Where each field of ``_flat``'s vector lies, and how to convert it."""
-    fields, at = {}, 0
-    for name, s in zip(PolicyOutput._fields, shapes, strict=True):
-        if len(s.shape) > 1:
-            raise NotImplementedError("PolicyOutput leaves are scalars or vectors")
-        n = math.prod(s.shape)
-        t = np.dtype(s.dtype)
-        convert = None
-        if t != dtype:
-            convert = (lambda a, t=t: a.astype(t)) if s.shape else t.type
-        fields[name] = (slice(at, at + n) if s.shape else at, convert)
-        at += n
-    return fields
+        return self.value()
 
 
 class LiveModel(NamedTuple):
@@ -241,7 +132,7 @@ def live(model: LADModel | LADConfig | None = None, dtype=jnp.float32) -> LiveMo
         raise ValueError(
             f"dtype: {dtype.name} states need jax_enable_x64; got {template.w_h.dtype}"
         )
-    layout = _Layout.of(template)
+    layout = PackedLayout.of(template)
     opts = compiler_options()
     learn = jax.jit(
         functools.partial(_learn, config, layout), donate_argnums=0, compiler_options=opts
@@ -286,7 +177,7 @@ def live(model: LADModel | LADConfig | None = None, dtype=jnp.float32) -> LiveMo
             packed, v = learn(packed, np.concatenate([x, label_vector(label, dtype)]))
         if not fields:
             shapes = jax.eval_shape(functools.partial(step, config), template, obs)[1]
-            fields.append(_fields(shapes, dtype))
+            fields.append(vector_fields(shapes, dtype))
         return packed, LiveOutput(np.asarray(v), fields[0])
 
     live_step._cache_size = lambda: learn._cache_size() + assist._cache_size()

@@ -6,8 +6,16 @@ Quick use::
     state = gp.init(gp.params(lengthscale=1.0, amplitude=0.05, noise=0.01))
     state, info = gp.update(state, window, y)   # compiled once per shape; or inside lax.scan
     pred = gp.predict(state, window)            # Prediction(mean (p,), var, noise)
+
+For a host loop that feeds one sample at a time with numpy data, :func:`live` runs the same
+update on a packed state (a few buffers in and out instead of the state's 18 arrays)::
+
+    live = ladjax.sogp.live(gp)
+    packed = live.pack(state)
+    packed, info = live.update(packed, window, y)
 """
 
+from ladjax._packed import HostVector, PackedState
 from ladjax.sogp.config import SOGPConfig, SOGPParams, make_params
 from ladjax.sogp.learner import SparseOnlineGP, classifier, from_config, regressor
 from ladjax.sogp.likelihoods import (
@@ -17,6 +25,7 @@ from ladjax.sogp.likelihoods import (
     probit_log_density,
     probit_probability,
 )
+from ladjax.sogp.live import LiveGP, live
 from ladjax.sogp.objective import log_predictive
 from ladjax.sogp.oiesgp import (
     OIESGP,
@@ -43,8 +52,11 @@ from ladjax.sogp.update import delete, kernel_vector, refactor, update
 __all__ = [
     "OIESGP",
     "SNGD",
+    "HostVector",
+    "LiveGP",
     "OIESGPInfo",
     "OIESGPState",
+    "PackedState",
     "Prediction",
     "SNGDInfo",
     "SNGDState",
@@ -65,6 +77,7 @@ __all__ = [
     "gaussian_log_density",
     "init",
     "kernel_vector",
+    "live",
     "log_predictive",
     "make_params",
     "oiesgp_classifier",

@@ -74,9 +74,15 @@ def regressor(
     *,
     kernel: KernelName | Kernel = "recursive_ard",
     deletion: DeletionScore = "kl",
+    refactor_every: int = 64,
 ) -> SparseOnlineGP:
-    """A Gaussian-likelihood sparse online GP regressor with ``n_outputs`` outputs."""
-    return from_config(SOGPConfig(capacity, tau, dim, n_outputs, "gaussian", kernel, deletion))
+    """A Gaussian-likelihood sparse online GP regressor with ``n_outputs`` outputs.
+
+    ``refactor_every=0`` turns off the periodic O(m^3) re-factorisation (see
+    :class:`SOGPConfig`): every step then costs the same, as a live loop wants."""
+    return from_config(
+        SOGPConfig(capacity, tau, dim, n_outputs, "gaussian", kernel, deletion, refactor_every)
+    )
 
 
 def classifier(
@@ -86,9 +92,13 @@ def classifier(
     *,
     kernel: KernelName | Kernel = "recursive_ard",
     deletion: DeletionScore = "kl",
+    refactor_every: int = 64,
 ) -> SparseOnlineGP:
-    """A probit sparse online GP classifier (labels ``y > 0`` positive)."""
-    return from_config(SOGPConfig(capacity, tau, dim, 1, "probit", kernel, deletion))
+    """A probit sparse online GP classifier (labels ``y > 0`` positive); ``refactor_every``
+    as in :func:`regressor`."""
+    return from_config(
+        SOGPConfig(capacity, tau, dim, 1, "probit", kernel, deletion, refactor_every)
+    )
 
 
 __all__ = ["SOGPParams", "SparseOnlineGP", "classifier", "from_config", "regressor"]
