@@ -37,10 +37,15 @@ CURRENT = {
     "sim": ["bench_sim_cpu_cpu.json", "bench_sim_gpu_NVIDIA_H100_80GB_HBM3.json"],
     "runner": "bench_runner_lad_variants.json",
     # `ladjax reproduce` (cold and warm compilation cache) and its protocol stage
-    "reproduce": ["bench_reproduce_gpu_H100.json"],
+    "reproduce": ["bench_reproduce_gpu_H100.json", "reproduce_gpu_H200_9851c34.json"],
     "reproduce_ab": "reproduce_ab_cpu_quick.json",
     "live": "live_ab_cpu.json",
-    "protocol": ["protocol_gpu_H200_ae60ac2.json"],
+    "protocol": [
+        "protocol_gpu_H200_ae60ac2.json",
+        "protocol_gpu_H200_c1_9851c34.json",
+        "protocol_gpu_H200_c16_9851c34.json",
+        "protocol_gpu_H200_c64_9851c34.json",
+    ],
     "study": [],
     # the variants' summary keeps no machine record; one of its runs' own files does
     "runner_machine": "bench_runner_lad_rt_pipeline.json",
