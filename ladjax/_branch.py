@@ -33,6 +33,13 @@ def as_selects():
         _MODE.selects = before
 
 
+def selecting() -> bool:
+    """Whether :func:`cond_or_keep` calls are being traced as selects (inside
+    :func:`as_selects`). A caller whose update writes only a few rows of a large state can
+    then gate those writes itself, instead of letting a select read and write all of it."""
+    return getattr(_MODE, "selects", False)
+
+
 def _select(pred, new, old):
     return jax.tree_util.tree_map(lambda a, b: jnp.where(pred, a, b), new, old)
 
@@ -55,7 +62,7 @@ def cond_or_keep(pred, fn: Callable, operand):
     reverse-mode differentiable (no update of a learner is). Inside :func:`as_selects` it
     is a select instead.
     """
-    if getattr(_MODE, "selects", False):
+    if selecting():
         pred = jnp.asarray(pred, bool)
         new, aux = fn(operand)
         zeros = jax.tree_util.tree_map(jnp.zeros_like, aux)

@@ -43,7 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from ladjax._branch import cond_or_keep
+from ladjax._branch import cond_or_keep, selecting
 from ladjax._compat import is_tracer
 from ladjax._jit import LazyJit, fixed_scalar
 from ladjax.mixture.layout import Layout
@@ -472,19 +472,39 @@ def update(
     n_active = jnp.sum(state.active.astype(jnp.int32))
     if learn is not None:
         learn = jnp.asarray(learn, bool)
-        new_state, info = cond_or_keep(
-            learn, lambda s: update(config, expert, s, x, y, step=step, rows=(k_x, d)), state
-        )
+        if selecting():
+            # Traced as selects, a skipped update is gated where it writes: the new state
+            # differs from the old one only in the committed expert's row and a few small
+            # leaves, and a select of the whole state would read and write every expert's
+            # buffers on every step.
+            new_state, info = _route_and_update(
+                config, expert, state, x, y, step, k_x, d, ok, n_active, learn
+            )
+            zeros = jax.tree_util.tree_map(jnp.zeros_like, info)
+            info = jax.tree_util.tree_map(lambda a, z: jnp.where(learn, a, z), info, zeros)
+        else:
+            new_state, info = cond_or_keep(
+                learn, lambda s: update(config, expert, s, x, y, step=step, rows=(k_x, d)), state
+            )
         # where skipped, the info of zeros reads as "no expert updated"
         return new_state, info._replace(
             expert=jnp.where(learn, info.expert, -1),
             distances=d,
             n_experts=jnp.where(learn, info.n_experts, n_active),
         )
+    return _route_and_update(config, expert, state, x, y, step, k_x, d, ok, n_active, None)
+
+
+def _route_and_update(config, expert, state, x, y, step, k_x, d, ok, n_active, gate):
+    """The body of :func:`update` after routing; ``gate`` (a traced bool or ``None``) makes
+    every write conditional on it, so that ``gate = False`` returns ``state`` exactly."""
+    cfg = expert.config
     close = jnp.any(state.active & (jnp.exp(-_novelty(config, expert, state, d)) >= state.w_gen))
     spawn = ok & (n_active < config.k_max) & ~close
     k = jnp.where(spawn, jnp.argmin(state.active), jnp.argmin(d)).astype(jnp.int32)
     commit = spawn | (n_active > 0)
+    if gate is not None:
+        commit = commit & gate
 
     old = _take(state.experts, k)
     new, einfo = expert.update(old, x, y, step)
@@ -524,7 +544,7 @@ def update(
         bv_sum=state.bv_sum.at[k].set(jnp.where(commit, s, state.bv_sum[k])),
         route_basis=route_basis,
         w_gen=state.w_gen,
-        n_seen=state.n_seen + 1,
+        n_seen=state.n_seen + (1 if gate is None else gate.astype(state.n_seen.dtype)),
     )
     info = MixtureInfo(
         expert=jnp.where(commit, k, -1).astype(jnp.int32),

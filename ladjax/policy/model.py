@@ -31,7 +31,7 @@ import jax.numpy as jnp
 from jax.scipy.special import log_ndtr, ndtr
 from jaxtyping import Array, Bool, Float, Int
 
-from ladjax._branch import cond_or_keep
+from ladjax._branch import cond_or_keep, selecting
 from ladjax._compat import compiler_options, under_trace
 from ladjax.data.types import Label, Observation, features
 from ladjax.data.validate import validate_label, validate_observation
@@ -212,6 +212,7 @@ def step(
     label: Label | None = None,
     *,
     options: StepOptions | None = None,
+    active=None,
 ) -> tuple[LADState, PolicyOutput]:
     """Push one observation, predict and act; learn from ``label`` when given.
 
@@ -226,6 +227,10 @@ def step(
         label: optional :class:`~ladjax.data.Label` of this step (``h``: ``()``; ``a``: ``(2,)``).
             ``None`` and a label compile separately (at most two programs per config).
         options: :class:`StepOptions` (performance only; default: compute everything).
+        active: optional traced bool; ``False`` returns ``state`` exactly as it came in (a
+            padded step of a batch of demonstrations of different lengths). The outputs
+            are computed either way. Inside :func:`ladjax._branch.as_selects` the mixtures
+            gate their writes instead of branching.
 
     Returns:
         ``(new_state, output)``; ``output`` comes from the state *before* learning.
@@ -243,6 +248,10 @@ def step(
     u = jnp.where(features_in_bounds(config, u), u, jnp.nan)
     window, win = window_advance(state.window, u)
     x = win.window
+    active = None if active is None else jnp.asarray(active, bool)
+
+    def gated(b):  # b, and the step is active (the program is unchanged without ``active``)
+        return b if active is None else b & active
 
     when, how = mixtures(config)
     # Routing costs O(K_max x capacity) kernel evaluations per mixture: do it once per step
@@ -281,8 +290,10 @@ def step(
         # experts counts, the regressor's noise included: one left out costs a copy of the
         # whole float32 buffer of the regressor's experts (``ladjax.mixture.Stacked``).
         y = jnp.where(jnp.isfinite(out.help_score), y, jnp.nan)
-        when_state, _ = when.update(state.when, x, y, step=state.n_labelled, rows=rows_when)
-        learn_how = h & win.valid
+        when_state, _ = when.update(
+            state.when, x, y, step=state.n_labelled, rows=rows_when, learn=active
+        )
+        learn_how = gated(h & win.valid)
 
         def how_target(mean, var, noise):
             return jnp.where(jnp.isfinite(var + noise) & jnp.all(jnp.isfinite(mean)), a, jnp.nan)
@@ -294,26 +305,33 @@ def step(
             )
         else:
 
-            def learn_from_help(how_state):
+            def learn_from_help(how_state, learn=None):
                 rows = how.kernel_rows(how_state, x, bound=bound_how)
                 ph = how.predict(how_state, x, rows=rows)
                 a_how = how_target(ph.mean, ph.var, ph.noise)
-                return how.update(how_state, x, a_how, step=state.n_help, rows=rows)
+                return how.update(how_state, x, a_how, step=state.n_help, rows=rows, learn=learn)
 
-            how_state, _ = cond_or_keep(learn_how, learn_from_help, state.how)
+            if selecting():  # gated writes, not a select of the whole mixture
+                how_state, _ = learn_from_help(state.how, learn_how)
+            else:
+                how_state, _ = cond_or_keep(learn_how, learn_from_help, state.how)
         # the counters drive the experts' shared schedules: a skipped sample does not count
-        n_labelled = n_labelled + (win.valid & h_ok).astype(jnp.int32)
+        n_labelled = n_labelled + gated(win.valid & h_ok).astype(jnp.int32)
         n_help = n_help + (learn_how & a_ok).astype(jnp.int32)
 
+    n_steps = state.n_steps + 1
+    if active is not None:  # a few small leaves: selected
+        window = jax.tree_util.tree_map(lambda a, b: jnp.where(active, a, b), window, state.window)
+        n_steps = state.n_steps + active.astype(jnp.int32)
     new = LADState(
         window=window,
         when=when_state,
         how=how_state,
         w_h=state.w_h,
-        n_steps=state.n_steps + 1,
+        n_steps=n_steps,
         n_labelled=n_labelled,
         n_help=n_help,
-        n_invalid=state.n_invalid + (~win.valid).astype(jnp.int32),
+        n_invalid=state.n_invalid + gated(~win.valid).astype(jnp.int32),
     )
     return new, out
 
