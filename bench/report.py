@@ -39,7 +39,7 @@ CURRENT = {
     # `ladjax reproduce` (cold and warm compilation cache) and its protocol stage
     "reproduce": ["bench_reproduce_gpu_H100.json", "reproduce_gpu_H200_9851c34.json"],
     "reproduce_ab": "reproduce_ab_cpu_quick.json",
-    "live": "live_ab_cpu.json",
+    "live": "live_ab_cpu_943980b.json",
     "protocol": [
         "protocol_gpu_H200_ae60ac2.json",
         "protocol_gpu_H200_c1_9851c34.json",
@@ -446,6 +446,10 @@ LIVE_ROWS = {
     "sogp_eager.p99_us": "— p99",
     "sogp_eager_c500.p50_us": "SOGP C = 500, `gp.update` from Python: p50",
     "sogp_eager_c500.p99_us": "— p99",
+    "sogp_live.p50_us": "SOGP C = 50, `sogp.live` from Python: p50",
+    "sogp_live.p99_us": "— p99",
+    "sogp_live_c500.p50_us": "SOGP C = 500, `sogp.live`, `refactor_every=0`: p50",
+    "sogp_live_c500.p99_us": "— p99",
     "lad_k10.p50_us": "LAD step K_max = 10, learning, `policy.live`: p50",
     "lad_k50.p50_us": "LAD step K_max = 50, learning, `policy.live`: p50",
     "lad_k50.p99_us": "— p99",
@@ -471,7 +475,8 @@ def _live(results: Path) -> list[str]:
     ]
     rows = []
     for key, label in LIVE_ROWS.items():
-        rows.append([label, *(f"{data['summary'][c][key]['median']:.0f}" for c, _ in sides)])
+        cells = [data["summary"][c].get(key) for c, _ in sides]
+        rows.append([label, *("—" if v is None else f"{v['median']:.0f}" for v in cells)])
     lines += _table(["µs", *(label for _, label in sides)], rows)
     if data.get("note"):
         lines += [data["note"], ""]
