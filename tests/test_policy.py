@@ -745,3 +745,41 @@ def test_replay_pads_lengths_to_a_bucket_and_gives_the_unpadded_results():
         atol=1e-7,
     )
     assert exact_p.shape == (37,)
+
+
+@pytest.mark.parametrize("as_selects", [False, True])
+def test_an_inactive_step_returns_the_state_exactly_and_an_active_one_is_the_plain_step(
+    as_selects,
+):
+    """``step(..., active=)``: ``False`` leaves every leaf as it came in (a padded step), as a
+    real branch and traced as selects (where the mixtures gate their writes instead);
+    ``True`` gives the plain step's state and outputs."""
+    import contextlib
+
+    from ladjax._branch import as_selects as selects
+
+    config = policy.LADConfig(**SMALL)
+    model = policy.lad(config)
+    state = model.init(model.params(np.float32))
+    rng = np.random.default_rng(3)
+    for i in range(12):  # experts in use, both mixtures
+        label = Label(h=np.bool_(i % 3 != 0), a=rng.normal(0, 0.2, 2).astype(np.float32))
+        state, _ = model.step(state, _obs(i), label)
+    obs, label = _obs(20), Label(h=np.True_, a=np.array([0.1, -0.2], np.float32))
+
+    def run(active):
+        with selects() if as_selects else contextlib.nullcontext():
+            return jax.jit(lambda s, o, lab, a: policy.step(config, s, o, lab, active=a))(
+                state, obs, label, jnp.asarray(active)
+            )
+
+    off, _ = run(False)
+    for a, b in zip(jax.tree.leaves(off), jax.tree.leaves(state), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    on, out_on = run(True)
+    plain, out_plain = jax.jit(lambda s, o, lab: policy.step(config, s, o, lab))(state, obs, label)
+    for a, b in zip(
+        jax.tree.leaves((on, out_on)), jax.tree.leaves((plain, out_plain)), strict=True
+    ):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert int(on.n_steps) == int(state.n_steps) + 1
