@@ -35,6 +35,26 @@ class GateParam(click.ParamType):
         return x
 
 
+def sized_config(*, quick: bool, assist_max_var, model=None, **sizes):
+    """The ``ReproduceConfig`` that ``--quick``, the size options
+    (:func:`~ladjax.commands._sizes.size_changes`), ``--assist-max-var`` and the ``model``
+    changes ask for; a bad value is a ``click.BadParameter``. Imports JAX: call it after
+    :func:`~ladjax.experiments.cache.fast_gpu_compiles`."""
+    from ladjax.experiments.reproduce import ReproduceConfig
+
+    base = ReproduceConfig.quick() if quick else ReproduceConfig()
+    changes, model_changes = size_changes(**sizes)
+    model_changes.update(model or {})
+    if assist_max_var != GateParam.AUTO:  # a fixed gate or none
+        changes["gate_quantile"] = None
+        off = assist_max_var == GateParam.OFF
+        model_changes["assist_max_var"] = None if off else assist_max_var
+    try:
+        return base.replace(model=base.model.replace(**model_changes), **changes)
+    except (TypeError, ValueError) as err:
+        raise click.BadParameter(str(err)) from err
+
+
 class CourseParam(click.ParamType):
     """A shipped course's name (or alias) or the path of an existing MJCF file."""
 
@@ -134,14 +154,16 @@ def command(
 
     fast_gpu_compiles()  # before JAX starts its backend
     from ladjax.experiments.reproduce import (
-        ReproduceConfig,
         format_table,
         run_reproduce,
         to_jsonable,
     )
 
-    base = ReproduceConfig.quick() if quick else ReproduceConfig()
-    changes, model = size_changes(
+    model = {k: v for k, v in (("rebuild", rebuild), ("how_l_user", how_l_user)) if v is not None}
+    cfg = sized_config(
+        quick=quick,
+        assist_max_var=assist_max_var,
+        model=model,
         course=course,
         seed=seed,
         single=single,
@@ -153,17 +175,6 @@ def command(
         capacity=capacity,
         adapt=adapt,
     )
-    if rebuild is not None:
-        model["rebuild"] = rebuild
-    if how_l_user is not None:
-        model["how_l_user"] = how_l_user
-    if assist_max_var != GateParam.AUTO:  # a fixed gate or none
-        changes["gate_quantile"] = None
-        model["assist_max_var"] = None if assist_max_var == GateParam.OFF else assist_max_var
-    try:
-        cfg = base.replace(model=base.model.replace(**model), **changes)
-    except (TypeError, ValueError) as err:
-        raise click.BadParameter(str(err)) from err
 
     def progress(desc, total):
         return tqdm(desc=desc, total=total, dynamic_ncols=True, leave=True)

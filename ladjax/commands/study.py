@@ -8,8 +8,8 @@ from pathlib import Path
 
 import click
 
-from ladjax.commands._sizes import size_changes, size_options
-from ladjax.commands.reproduce import CourseParam, GateParam
+from ladjax.commands._sizes import size_options
+from ladjax.commands.reproduce import CourseParam, GateParam, sized_config
 
 OUTPUTS = ("study.csv", "study.json", "study_pareto.png")
 
@@ -144,7 +144,7 @@ def command(
     from ladjax.experiments.cache import enable_compilation_cache, fast_gpu_compiles
 
     fast_gpu_compiles()  # before JAX starts its backend
-    from ladjax.experiments.reproduce import ReproduceConfig, to_jsonable
+    from ladjax.experiments.reproduce import to_jsonable
     from ladjax.experiments.study import (
         check_fields,
         grid_values,
@@ -185,8 +185,9 @@ def command(
             "it or choose another --output"
         )
 
-    base = ReproduceConfig.quick() if quick else ReproduceConfig()
-    changes, model = size_changes(
+    cfg = sized_config(
+        quick=quick,
+        assist_max_var=assist_max_var,
         course=course,
         seed=seed,
         single=single,
@@ -198,11 +199,7 @@ def command(
         capacity=capacity,
         adapt=adapt,
     )
-    if assist_max_var != GateParam.AUTO:
-        changes["gate_quantile"] = None
-        model["assist_max_var"] = None if assist_max_var == GateParam.OFF else assist_max_var
     try:
-        cfg = base.replace(model=base.model.replace(**model), **changes)
         for v in values:  # every configuration must be a valid model
             model_of(cfg.model, v)
     except (TypeError, ValueError) as err:
