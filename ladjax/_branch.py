@@ -81,6 +81,24 @@ def cond_or_keep(pred, fn: Callable, operand):
     return out, aux
 
 
+def gate_or_keep(pred, fn: Callable, operand):
+    """``fn(operand, gate)`` (which returns ``(new_operand, aux)``) where ``pred``, else
+    ``(operand, aux of zeros)``, for an ``fn`` that can gate its own writes.
+
+    ``fn(operand, None)`` updates unconditionally; ``fn(operand, gate)`` with a traced bool
+    makes every write conditional on ``gate``, so that ``gate = False`` returns ``operand``
+    exactly. Outside :func:`as_selects` this is :func:`cond_or_keep` of ``fn(o, None)``.
+    Inside it, ``fn`` runs gated by ``pred``: an update that writes a few rows of a large
+    operand then costs those rows, where a select would read and write all of it.
+    """
+    if selecting():
+        pred = jnp.asarray(pred, bool)
+        new, aux = fn(operand, pred)
+        zeros = jax.tree_util.tree_map(jnp.zeros_like, aux)
+        return new, _select(pred, aux, zeros)
+    return cond_or_keep(pred, lambda o: fn(o, None), operand)
+
+
 def run_if(pred, fn: Callable, operand):
     """``fn(operand)`` (same structure, shapes and dtypes) where ``pred``, else ``operand``;
     in place like :func:`cond_or_keep`."""

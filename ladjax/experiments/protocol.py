@@ -45,7 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from ladjax._branch import as_selects, cond_or_keep, selecting
+from ladjax._branch import as_selects, gate_or_keep
 from ladjax.data import Demonstration
 from ladjax.data.window import window_init
 from ladjax.policy import LADConfig, LADParams, LADState, auc, count_experts, init, replay, rmse
@@ -210,17 +210,13 @@ def _train(config: LADConfig, state: LADState, demos: Demonstration, bounded, ax
     def one_step(s, t):
         obs, label, m = t
 
-        def go(s, active=None):
+        def go(s, active):
             bound = (_bound(s.when.active, axes), _bound(s.how.active, axes)) if bounded else None
             opts = StepOptions(route_bound=bound)
             return step(config, s, obs, label, options=opts, active=active)
 
-        if selecting():
-            # A padded step gated where the step writes (a few rows), not a select of the
-            # whole state: outputs of padded steps read as zeros, as the branch gives them.
-            s, out = go(s, m)
-            return s, jax.tree_util.tree_map(lambda a: jnp.where(m, a, jnp.zeros_like(a)), out)
-        return cond_or_keep(m, go, s)
+        # padded steps: a real branch, or traced as selects the step's own gated writes
+        return gate_or_keep(m, go, s)
 
     def one_demo(carry, xs):
         s, first = carry

@@ -43,7 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from ladjax._branch import cond_or_keep, selecting
+from ladjax._branch import gate_or_keep
 from ladjax._compat import is_tracer
 from ladjax._jit import LazyJit, fixed_scalar
 from ladjax.mixture.layout import Layout
@@ -459,7 +459,7 @@ def update(
         rows: optional ``kernel_rows(state, x)`` computed beforehand (same state, same ``x``).
         learn: optional traced bool; ``False`` leaves the state as it is and skips the
             whole update (routing bookkeeping, the expert's update and its write-back) in a
-            real branch that keeps the state in place (:func:`ladjax._branch.cond_or_keep`).
+            real branch that keeps the state in place (:func:`ladjax._branch.gate_or_keep`).
     """
     cfg = expert.config
     dtype = state.bv_sum.dtype
@@ -472,20 +472,15 @@ def update(
     n_active = jnp.sum(state.active.astype(jnp.int32))
     if learn is not None:
         learn = jnp.asarray(learn, bool)
-        if selecting():
-            # Traced as selects, a skipped update is gated where it writes: the new state
-            # differs from the old one only in the committed expert's row and a few small
-            # leaves, and a select of the whole state would read and write every expert's
-            # buffers on every step.
-            new_state, info = _route_and_update(
-                config, expert, state, x, y, step, k_x, d, ok, n_active, learn
-            )
-            zeros = jax.tree_util.tree_map(jnp.zeros_like, info)
-            info = jax.tree_util.tree_map(lambda a, z: jnp.where(learn, a, z), info, zeros)
-        else:
-            new_state, info = cond_or_keep(
-                learn, lambda s: update(config, expert, s, x, y, step=step, rows=(k_x, d)), state
-            )
+        # Traced as selects, a skipped update is gated where it writes (the committed
+        # expert's row and a few small leaves), not selected over every expert's buffers.
+        new_state, info = gate_or_keep(
+            learn,
+            lambda s, gate: _route_and_update(
+                config, expert, s, x, y, step, k_x, d, ok, n_active, gate
+            ),
+            state,
+        )
         # where skipped, the info of zeros reads as "no expert updated"
         return new_state, info._replace(
             expert=jnp.where(learn, info.expert, -1),

@@ -31,7 +31,7 @@ import jax.numpy as jnp
 from jax.scipy.special import log_ndtr, ndtr
 from jaxtyping import Array, Bool, Float, Int
 
-from ladjax._branch import cond_or_keep, selecting
+from ladjax._branch import gate_or_keep
 from ladjax._compat import compiler_options, under_trace
 from ladjax.data.types import Label, Observation, features
 from ladjax.data.validate import validate_label, validate_observation
@@ -305,16 +305,13 @@ def step(
             )
         else:
 
-            def learn_from_help(how_state, learn=None):
+            def learn_from_help(how_state, gate):
                 rows = how.kernel_rows(how_state, x, bound=bound_how)
                 ph = how.predict(how_state, x, rows=rows)
                 a_how = how_target(ph.mean, ph.var, ph.noise)
-                return how.update(how_state, x, a_how, step=state.n_help, rows=rows, learn=learn)
+                return how.update(how_state, x, a_how, step=state.n_help, rows=rows, learn=gate)
 
-            if selecting():  # gated writes, not a select of the whole mixture
-                how_state, _ = learn_from_help(state.how, learn_how)
-            else:
-                how_state, _ = cond_or_keep(learn_how, learn_from_help, state.how)
+            how_state, _ = gate_or_keep(learn_how, learn_from_help, state.how)
         # the counters drive the experts' shared schedules: a skipped sample does not count
         n_labelled = n_labelled + gated(win.valid & h_ok).astype(jnp.int32)
         n_help = n_help + (learn_how & a_ok).astype(jnp.int32)
